@@ -419,12 +419,21 @@ impl<B: CanBus> ControlLoop<B> {
         }
         self.send_drive_commands(&decision);
         let written = clock.now();
-        self.stats.record_compute(written.saturating_sub(start));
-        if let Some(at) = last_sensor {
-            // From taking the period's newest sensor frame off the bus to the torque write.
-            self.stats
-                .record_sensor_to_actuation(written.saturating_sub(at));
+        let compute_ns = written.saturating_sub(start);
+        self.stats.record_compute(compute_ns);
+        // From taking the period's newest sensor frame off the bus to the torque write.
+        let sense_to_act_ns = last_sensor.map(|at| written.saturating_sub(at));
+        if let Some(ns) = sense_to_act_ns {
+            self.stats.record_sensor_to_actuation(ns);
         }
+        // The same durations per period, so that a subscriber can check the histograms.
+        let narrow = |ns: u64| u32::try_from(ns).unwrap_or(u32::MAX);
+        sample.wake_latency_ns = narrow(tick.latency_ns);
+        sample.compute_ns = narrow(compute_ns);
+        sample.sense_to_act_ns = sense_to_act_ns.map_or(ipc_types::NO_SENSOR_FRAME, |ns| {
+            narrow(ns).min(ipc_types::NO_SENSOR_FRAME - 1)
+        });
+        sample.missed_periods = narrow(tick.missed);
 
         sample.mode = decision.mode.code();
         sample.cause = self.safety.cause().code();

@@ -2,10 +2,8 @@
 //! seqlock that hands consistent snapshots of them to any number of non-RT readers without ever
 //! making the writer wait.
 //!
-//! Histograms have 16 fixed buckets on a 1-2-5 series of microseconds. Bucket `i` counts samples
-//! `x` with `BUCKET_UPPER_NS[i - 1] <= x < BUCKET_UPPER_NS[i]`; the last bucket (50 ms and more)
-//! has no upper edge. The edges span the 20–100 µs of typical wake-up latencies as well as the
-//! multi-millisecond stalls of shared machines.
+//! Histograms use the buckets of the IPC payload ([`ipc_types::histogram`]): log-linear, 8 per
+//! octave from 1 µs to 134 ms, so a percentile read off them is within 12.5 %.
 
 use std::marker::PhantomData;
 use std::sync::atomic::{fence, AtomicU64, Ordering};
@@ -49,9 +47,7 @@ impl DurationStats {
 
     /// The bucket a sample falls in.
     pub fn bucket_of(ns: u64) -> usize {
-        BUCKET_UPPER_NS
-            .partition_point(|&edge| edge <= ns)
-            .min(BUCKETS - 1)
+        ipc_types::histogram_bucket(ns)
     }
 
     pub fn record(&mut self, ns: u64) {
@@ -74,23 +70,10 @@ impl DurationStats {
         (self.count > 0).then(|| self.sum_ns as f64 / self.count as f64)
     }
 
-    /// An upper bound on the `q`-quantile (`q` in 0..=1, clamped): the upper edge of the bucket
-    /// holding the sample of rank ⌈q·count⌉, or the largest sample when that is smaller (always
-    /// so in the unbounded last bucket). `None` while empty.
+    /// An upper bound on the `q`-quantile, see [`ipc_types::histogram_quantile_ns`]; `None`
+    /// while empty.
     pub fn quantile_ns(&self, q: f64) -> Option<u64> {
-        if self.count == 0 {
-            return None;
-        }
-        let q = if q.is_nan() { 1.0 } else { q.clamp(0.0, 1.0) };
-        let rank = ((q * self.count as f64).ceil() as u64).clamp(1, self.count);
-        let mut seen = 0;
-        for (bucket, &n) in self.buckets.iter().enumerate() {
-            seen += n;
-            if seen >= rank {
-                return Some(BUCKET_UPPER_NS[bucket].min(self.max_ns));
-            }
-        }
-        Some(self.max_ns)
+        ipc_types::histogram_quantile_ns(&self.buckets, self.max_ns, q)
     }
 
     fn write_words(&self, w: &mut Words<'_>) {
@@ -397,23 +380,6 @@ mod tests {
     use super::*;
 
     #[test]
-    fn buckets_follow_the_documented_edges() {
-        assert_eq!(DurationStats::bucket_of(0), 0);
-        assert_eq!(DurationStats::bucket_of(999), 0);
-        assert_eq!(DurationStats::bucket_of(1_000), 1);
-        assert_eq!(DurationStats::bucket_of(49_999), 5);
-        assert_eq!(DurationStats::bucket_of(50_000), 6);
-        assert_eq!(DurationStats::bucket_of(49_999_999), 14);
-        assert_eq!(DurationStats::bucket_of(50_000_000), 15);
-        assert_eq!(DurationStats::bucket_of(u64::MAX), 15);
-        for (i, pair) in BUCKET_UPPER_NS.windows(2).enumerate() {
-            assert!(pair[0] < pair[1], "edges must increase at {i}");
-            assert_eq!(DurationStats::bucket_of(pair[0] - 1), i);
-            assert_eq!(DurationStats::bucket_of(pair[0]), i + 1);
-        }
-    }
-
-    #[test]
     fn min_mean_max_and_quantiles() {
         let mut s = DurationStats::default();
         assert_eq!(s.min(), None);
@@ -430,16 +396,16 @@ mod tests {
         assert_eq!(s.max(), Some(8_000_000));
         let mean = s.mean_ns().unwrap();
         assert!((mean - (98.0 * 30e3 + 150e3 + 8e6) / 100.0).abs() < 1e-6);
-        assert_eq!(s.buckets[5], 98);
-        assert_eq!(s.buckets[7], 1);
-        assert_eq!(s.buckets[12], 1);
-        assert_eq!(s.quantile_ns(0.5), Some(50_000));
-        assert_eq!(s.quantile_ns(0.98), Some(50_000));
-        assert_eq!(s.quantile_ns(0.99), Some(200_000));
-        // The top bucket's edge (10 ms) is looser than the largest sample.
+        let bucket = |ns| DurationStats::bucket_of(ns);
+        assert_eq!(s.buckets[bucket(30_000)], 98);
+        assert_eq!(s.buckets[bucket(150_000)], 1);
+        assert_eq!(s.buckets[bucket(8_000_000)], 1);
+        assert_eq!(s.buckets.iter().sum::<u64>(), 100);
+        let upper = |ns| BUCKET_UPPER_NS[bucket(ns)];
+        assert_eq!(s.quantile_ns(0.5), Some(upper(30_000)));
+        assert_eq!(s.quantile_ns(0.98), Some(upper(30_000)));
+        assert_eq!(s.quantile_ns(0.99), Some(upper(150_000)));
         assert_eq!(s.quantile_ns(1.0), Some(8_000_000));
-        assert_eq!(s.quantile_ns(0.0), Some(50_000));
-        assert_eq!(s.quantile_ns(7.0), Some(8_000_000));
     }
 
     #[test]

@@ -169,6 +169,8 @@ fn the_cycle_allocates_nothing_and_logs_nothing() {
     let states = subscribe::<StateSample>(&monitor, &names).unwrap();
     let mut events_seen = 0;
     let mut published = 0;
+    let mut wake_histogram = [0u64; ipc_types::HISTOGRAM_BUCKETS];
+    let mut missed_total = 0u64;
 
     let clock = FakeClock::new(1_000_000_000);
     let period = setup.period_ns;
@@ -181,12 +183,18 @@ fn the_cycle_allocates_nothing_and_logs_nothing() {
         // The IMU pitch goes silent at period 2000: the fault path is watched too.
         robot_period(lp.bus_mut(), k, &mut axis, k < 2000);
         let now = clock.now();
+        // Wake-up latencies spread over many buckets, and a skipped deadline now and then,
+        // for the per-period timing the state samples carry.
+        let latency_ns = (k * 7919) % 200_000;
+        let missed = u64::from(k % 97 == 0);
+        wake_histogram[ipc_types::histogram_bucket(latency_ns)] += 1;
+        missed_total += missed;
         let tick = Tick {
             seq: k,
-            deadline_ns: now,
+            deadline_ns: now - latency_ns,
             woke_ns: now,
-            latency_ns: 0,
-            missed: 0,
+            latency_ns,
+            missed,
         };
         let input = (k == 0).then_some(Input::Request(Request::Arm));
         let (outcome, n) = watched(|| lp.cycle(&tick, input, &clock, &mut sink));
@@ -199,8 +207,19 @@ fn the_cycle_allocates_nothing_and_logs_nothing() {
         clock.advance(period);
         // The publisher side, as its own thread would.
         publishers.pump(|_| events_seen += 1);
-        while states.receive().unwrap().is_some() {
+        while let Some(s) = states.receive().unwrap() {
             published += 1;
+            let expected_latency = (s.seq * 7919) % 200_000;
+            assert_eq!(
+                u64::from(s.wake_latency_ns),
+                expected_latency,
+                "period {}",
+                s.seq
+            );
+            assert_eq!(u64::from(s.missed_periods), u64::from(s.seq % 97 == 0));
+            // The fake clock stands still within a cycle; sensor frames arrive in every one.
+            assert_eq!(s.compute_ns, 0);
+            assert_eq!(s.sense_to_act_ns, 0);
         }
     }
     assert!(
@@ -227,4 +246,9 @@ fn the_cycle_allocates_nothing_and_logs_nothing() {
         "the cycle logged through tracing"
     );
     assert_eq!((sink.lost, publishers.lost), (0, 0));
+    // The loop's own statistics hold exactly the timing it was given.
+    let stats = lp.stats();
+    assert_eq!(stats.wake_latency.buckets, wake_histogram);
+    assert_eq!(stats.overruns, missed_total);
+    assert_eq!(stats.compute.count, 3000);
 }

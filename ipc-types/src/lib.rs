@@ -2,6 +2,7 @@
 //!
 //! Every process must be built against the same iceoryx2 version (the workspace pins one).
 
+pub mod histogram;
 pub mod payloads;
 pub mod services;
 pub mod text;

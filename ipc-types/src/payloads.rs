@@ -125,7 +125,7 @@ wire_enum! {
 /// Robot state and controller internals, once per control period.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("balanced::StateSample.v1")]
+#[type_name("balanced::StateSample.v2")]
 pub struct StateSample {
     /// Control period counter since the daemon started.
     pub seq: u64,
@@ -171,7 +171,19 @@ pub struct StateSample {
     pub c_delta: f64,
     pub tau_right: f64,
     pub tau_left: f64,
+    /// This period's wake-up latency (wake-up minus deadline), ns, saturating.
+    pub wake_latency_ns: u32,
+    /// This period's compute time (wake-up to torque frames written), ns, saturating.
+    pub compute_ns: u32,
+    /// Newest sensor frame taken off the bus to the torque write, ns, saturating;
+    /// [`NO_SENSOR_FRAME`] when no sensor frame arrived this period.
+    pub sense_to_act_ns: u32,
+    /// Deadlines the timer skipped before this period (a stall or an overrun).
+    pub missed_periods: u32,
 }
+
+/// [`StateSample::sense_to_act_ns`] of a period without a sensor frame.
+pub const NO_SENSOR_FRAME: u32 = u32::MAX;
 
 /// Observer estimates (23), once per control period.
 #[repr(C)]
@@ -186,35 +198,14 @@ pub struct ObserverSample {
     pub d_dot_hat: [f64; 3],
 }
 
-/// Number of histogram buckets in [`LatencySummary`].
-pub const HISTOGRAM_BUCKETS: usize = 16;
-
-/// Exclusive upper edge of each histogram bucket, ns, on a 1-2-5 series of microseconds: bucket
-/// `i` counts durations `x` with `HISTOGRAM_UPPER_NS[i - 1] <= x < HISTOGRAM_UPPER_NS[i]`; the
-/// last bucket (50 ms and more) is unbounded. The edges span typical wake-up latencies of tens
-/// of microseconds as well as the multi-millisecond stalls of shared machines.
-pub const HISTOGRAM_UPPER_NS: [u64; HISTOGRAM_BUCKETS] = [
-    1_000,
-    2_000,
-    5_000,
-    10_000,
-    20_000,
-    50_000,
-    100_000,
-    200_000,
-    500_000,
-    1_000_000,
-    2_000_000,
-    5_000_000,
-    10_000_000,
-    20_000_000,
-    50_000_000,
-    u64::MAX,
-];
+pub use crate::histogram::{
+    histogram_bucket, histogram_quantile_ns, HISTOGRAM_BUCKETS, HISTOGRAM_LOWER_NS,
+    HISTOGRAM_UPPER_NS,
+};
 
 /// Running min / mean / max of a duration and its histogram ([`HISTOGRAM_UPPER_NS`]).
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
 pub struct LatencySummary {
     pub count: u64,
     /// 0 while `count` is 0.
@@ -224,10 +215,30 @@ pub struct LatencySummary {
     pub histogram: [u64; HISTOGRAM_BUCKETS],
 }
 
+// Arrays this long have no derived `Default`.
+impl Default for LatencySummary {
+    fn default() -> Self {
+        Self {
+            count: 0,
+            min_ns: 0,
+            mean_ns: 0,
+            max_ns: 0,
+            histogram: [0; HISTOGRAM_BUCKETS],
+        }
+    }
+}
+
+impl LatencySummary {
+    /// An upper bound on the `q`-quantile, see [`histogram_quantile_ns`]; `None` while empty.
+    pub fn quantile_ns(&self, q: f64) -> Option<u64> {
+        histogram_quantile_ns(&self.histogram, self.max_ns, q)
+    }
+}
+
 /// Loop statistics, published a few times a second.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
-#[type_name("balanced::LoopStatsSample.v1")]
+#[type_name("balanced::LoopStatsSample.v2")]
 pub struct LoopStatsSample {
     pub seq: u64,
     pub t_ns: u64,

@@ -13,7 +13,7 @@ fn type_name<T: ZeroCopySend>() -> &'static str {
 
 #[test]
 fn state_sample_layout() {
-    assert_eq!(size_of::<StateSample>(), 232);
+    assert_eq!(size_of::<StateSample>(), 248);
     assert_eq!(align_of::<StateSample>(), 8);
     assert_eq!(offset_of!(StateSample, seq), 0);
     assert_eq!(offset_of!(StateSample, t_ns), 8);
@@ -30,7 +30,11 @@ fn state_sample_layout() {
     assert_eq!(offset_of!(StateSample, c_theta), 200);
     assert_eq!(offset_of!(StateSample, tau_right), 216);
     assert_eq!(offset_of!(StateSample, tau_left), 224);
-    assert_eq!(type_name::<StateSample>(), "balanced::StateSample.v1");
+    assert_eq!(offset_of!(StateSample, wake_latency_ns), 232);
+    assert_eq!(offset_of!(StateSample, compute_ns), 236);
+    assert_eq!(offset_of!(StateSample, sense_to_act_ns), 240);
+    assert_eq!(offset_of!(StateSample, missed_periods), 244);
+    assert_eq!(type_name::<StateSample>(), "balanced::StateSample.v2");
 }
 
 #[test]
@@ -43,21 +47,30 @@ fn observer_sample_layout() {
 
 #[test]
 fn loop_stats_layout() {
-    assert_eq!(size_of::<LatencySummary>(), 32 + 8 * HISTOGRAM_BUCKETS);
+    assert_eq!(HISTOGRAM_BUCKETS, 138);
+    assert_eq!(size_of::<LatencySummary>(), 32 + 8 * 138);
     assert_eq!(offset_of!(LatencySummary, histogram), 32);
-    assert_eq!(size_of::<LoopStatsSample>(), 40 + 3 * 160 + 7 * 8);
+    let summary = 1136;
+    assert_eq!(size_of::<LoopStatsSample>(), 40 + 3 * summary + 7 * 8);
     assert_eq!(offset_of!(LoopStatsSample, wakeup), 40);
-    assert_eq!(offset_of!(LoopStatsSample, compute), 200);
-    assert_eq!(offset_of!(LoopStatsSample, sense_to_act), 360);
-    assert_eq!(offset_of!(LoopStatsSample, frames_in), 520);
-    assert_eq!(offset_of!(LoopStatsSample, stale_events), 568);
+    assert_eq!(offset_of!(LoopStatsSample, compute), 40 + summary);
+    assert_eq!(offset_of!(LoopStatsSample, sense_to_act), 40 + 2 * summary);
+    assert_eq!(offset_of!(LoopStatsSample, frames_in), 40 + 3 * summary);
+    assert_eq!(
+        offset_of!(LoopStatsSample, stale_events),
+        40 + 3 * summary + 48
+    );
     assert_eq!(
         type_name::<LoopStatsSample>(),
-        "balanced::LoopStatsSample.v1"
+        "balanced::LoopStatsSample.v2"
     );
-    assert_eq!(HISTOGRAM_UPPER_NS[0], 1_000);
-    assert_eq!(HISTOGRAM_UPPER_NS[5], 50_000);
-    assert_eq!(HISTOGRAM_UPPER_NS[HISTOGRAM_BUCKETS - 2], 50_000_000);
+    // The edges are part of the wire format: readers bucket with the same table.
+    assert_eq!(HISTOGRAM_UPPER_NS[0], 1_024);
+    assert_eq!(HISTOGRAM_UPPER_NS[1], 1_152);
+    assert_eq!(HISTOGRAM_UPPER_NS[8], 2_048);
+    assert_eq!(HISTOGRAM_UPPER_NS[48], 65_536);
+    assert_eq!(HISTOGRAM_UPPER_NS[HISTOGRAM_BUCKETS - 2], 1 << 27);
+    assert_eq!(HISTOGRAM_UPPER_NS[HISTOGRAM_BUCKETS - 1], u64::MAX);
     assert!(HISTOGRAM_UPPER_NS.windows(2).all(|w| w[0] < w[1]));
 }
 

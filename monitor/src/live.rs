@@ -214,11 +214,12 @@ fn us(ns: u64) -> f64 {
 fn latency_line(out: &mut String, label: &str, l: &LatencyRecord) {
     let _ = writeln!(
         out,
-        "{label:<10} min {:>8.1}  mean {:>8.1}  max {:>9.1}  p99 ≤ {:>8.1} µs  (n = {})",
+        "{label:<10} min {:>8.1}  mean {:>8.1}  p99 ≤ {:>8.1}  p99.9 ≤ {:>8.1}  max {:>9.1} µs  (n = {})",
         us(l.min_ns),
         us(l.mean_ns),
-        us(l.max_ns),
         us(l.p99_ns),
+        us(l.p999_ns),
+        us(l.max_ns),
         l.count
     );
 }

@@ -9,7 +9,7 @@
 
 use ipc_types::{
     Cause, EventSample, LatencySummary, LoopStatsSample, Mode, ObserverSample, StateSample, Topic,
-    TruthSample, HISTOGRAM_BUCKETS, HISTOGRAM_UPPER_NS,
+    TruthSample, HISTOGRAM_BUCKETS,
 };
 use serde::{Deserialize, Deserializer, Serialize};
 use serde_json::{json, Value};
@@ -50,6 +50,24 @@ impl JsonSchema for String {
     }
 }
 
+impl JsonSchema for u32 {
+    fn json_schema() -> Value {
+        json!({ "type": "integer", "minimum": 0, "maximum": u32::MAX })
+    }
+}
+
+/// A histogram: one count per bucket of [`ipc_types::HISTOGRAM_UPPER_NS`].
+impl JsonSchema for Vec<u64> {
+    fn json_schema() -> Value {
+        json!({
+            "type": "array",
+            "items": u64::json_schema(),
+            "minItems": HISTOGRAM_BUCKETS,
+            "maxItems": HISTOGRAM_BUCKETS
+        })
+    }
+}
+
 impl<T: JsonSchema, const N: usize> JsonSchema for [T; N] {
     fn json_schema() -> Value {
         json!({ "type": "array", "items": T::json_schema(), "minItems": N, "maxItems": N })
@@ -87,14 +105,7 @@ macro_rules! plain_lenient {
     )*};
 }
 
-plain_lenient!(
-    u64,
-    u8,
-    bool,
-    String,
-    [u64; HISTOGRAM_BUCKETS],
-    LatencyRecord
-);
+plain_lenient!(u64, u32, u8, bool, String, Vec<u64>, LatencyRecord);
 
 fn lenient<'de, D: Deserializer<'de>, T: Lenient>(d: D) -> Result<T, D::Error> {
     T::lenient(d)
@@ -141,7 +152,7 @@ macro_rules! record {
 
 record! {
     /// [`StateSample`]: robot state and controller internals, every control period.
-    StateRecord = "balanced.StateSample.v1" {
+    StateRecord = "balanced.StateSample.v2" {
         /// Control period counter since the daemon started
         seq: u64,
         /// CLOCK_MONOTONIC at the start of the period, ns
@@ -208,6 +219,14 @@ record! {
         tau_right: f64,
         /// Left wheel torque sent, N·m
         tau_left: f64,
+        /// This period's wake-up latency, ns
+        wake_latency_ns: u32,
+        /// This period's compute time (wake-up to torque frames written), ns
+        compute_ns: u32,
+        /// Newest sensor frame to torque write, ns (4294967295: no sensor frame this period)
+        sense_to_act_ns: u32,
+        /// Deadlines skipped before this period
+        missed_periods: u32,
     }
 }
 
@@ -236,10 +255,14 @@ record! {
         mean_ns: u64,
         /// Largest, ns
         max_ns: u64,
+        /// Upper edge of the histogram bucket holding the median (capped at max_ns), ns
+        p50_ns: u64,
         /// Upper edge of the histogram bucket holding the 99th percentile (capped at max_ns), ns
         p99_ns: u64,
-        /// Counts per bucket; bucket i holds durations below histogram_upper_ns[i]
-        histogram: [u64; HISTOGRAM_BUCKETS],
+        /// Upper edge of the histogram bucket holding the 99.9th percentile (capped at max_ns), ns
+        p999_ns: u64,
+        /// Counts per bucket, log-linear with 8 per octave: bucket 0 below 1024 ns, bucket 1 + 8·o + s from (8 + s)·2^(7 + o) ns, the last from 2^27 ns
+        histogram: Vec<u64>,
     }
 }
 
@@ -351,29 +374,6 @@ pub fn cause_name(code: u8) -> String {
         .unwrap_or_else(|_| format!("unknown({code})"))
 }
 
-/// Approximate 99th percentile of a histogram over [`HISTOGRAM_UPPER_NS`]: the upper edge of the
-/// bucket where the cumulative count reaches 99 %, capped at the observed maximum (the last,
-/// unbounded bucket reports the maximum). 0 when empty.
-pub fn approx_percentile(summary: &LatencySummary, fraction: f64) -> u64 {
-    let total: u64 = summary.histogram.iter().sum();
-    if total == 0 {
-        return 0;
-    }
-    let target = (fraction * total as f64).ceil().max(1.0) as u64;
-    let mut cumulative = 0u64;
-    for (count, upper) in summary.histogram.iter().zip(HISTOGRAM_UPPER_NS) {
-        cumulative += count;
-        if cumulative >= target {
-            return if summary.max_ns > 0 {
-                upper.min(summary.max_ns)
-            } else {
-                upper
-            };
-        }
-    }
-    summary.max_ns
-}
-
 impl From<&LatencySummary> for LatencyRecord {
     fn from(s: &LatencySummary) -> Self {
         Self {
@@ -381,8 +381,10 @@ impl From<&LatencySummary> for LatencyRecord {
             min_ns: s.min_ns,
             mean_ns: s.mean_ns,
             max_ns: s.max_ns,
-            p99_ns: approx_percentile(s, 0.99),
-            histogram: s.histogram,
+            p50_ns: s.quantile_ns(0.5).unwrap_or(0),
+            p99_ns: s.quantile_ns(0.99).unwrap_or(0),
+            p999_ns: s.quantile_ns(0.999).unwrap_or(0),
+            histogram: s.histogram.to_vec(),
         }
     }
 }
@@ -423,6 +425,10 @@ impl From<&StateSample> for StateRecord {
             c_delta: s.c_delta,
             tau_right: s.tau_right,
             tau_left: s.tau_left,
+            wake_latency_ns: s.wake_latency_ns,
+            compute_ns: s.compute_ns,
+            sense_to_act_ns: s.sense_to_act_ns,
+            missed_periods: s.missed_periods,
         }
     }
 }
@@ -568,36 +574,29 @@ pub fn schema_bytes<R: JsonSchema>() -> Vec<u8> {
 mod tests {
     use super::*;
 
-    fn summary(histogram: [u64; HISTOGRAM_BUCKETS], max_ns: u64) -> LatencySummary {
-        LatencySummary {
-            count: histogram.iter().sum(),
-            min_ns: 1,
-            mean_ns: 1,
-            max_ns,
-            histogram,
-        }
-    }
+    use ipc_types::HISTOGRAM_UPPER_NS;
 
     #[test]
-    fn p99_is_the_upper_edge_of_the_bucket_reaching_99_percent() {
-        let mut h = [0; HISTOGRAM_BUCKETS];
-        h[3] = 90; // 5..10 µs
-        h[5] = 9; // 20..50 µs
-        h[10] = 1; // 1..2 ms
-        assert_eq!(approx_percentile(&summary(h, 1_500_000), 0.99), 50_000);
-        // One more slow sample moves the 99th percentile into the slow bucket, capped at max.
-        h[10] = 2;
-        assert_eq!(approx_percentile(&summary(h, 1_500_000), 0.99), 1_500_000);
-        assert_eq!(
-            approx_percentile(&summary([0; HISTOGRAM_BUCKETS], 0), 0.99),
-            0
-        );
-        let mut last = [0; HISTOGRAM_BUCKETS];
-        last[HISTOGRAM_BUCKETS - 1] = 5;
-        assert_eq!(
-            approx_percentile(&summary(last, 70_000_000), 0.99),
-            70_000_000
-        );
+    fn latency_records_carry_the_histogram_and_its_percentiles() {
+        let mut histogram = [0; HISTOGRAM_BUCKETS];
+        histogram[ipc_types::histogram_bucket(7_000)] = 990;
+        histogram[ipc_types::histogram_bucket(30_000)] = 9;
+        histogram[ipc_types::histogram_bucket(1_500_000)] = 1;
+        let s = LatencySummary {
+            count: 1000,
+            min_ns: 6_500,
+            mean_ns: 8_000,
+            max_ns: 1_500_000,
+            histogram,
+        };
+        let r = LatencyRecord::from(&s);
+        let upper = |ns| HISTOGRAM_UPPER_NS[ipc_types::histogram_bucket(ns)];
+        assert_eq!(r.p50_ns, upper(7_000));
+        assert_eq!(r.p99_ns, upper(7_000));
+        assert_eq!(r.p999_ns, upper(30_000));
+        assert_eq!(r.histogram, histogram.to_vec());
+        let empty = LatencyRecord::from(&LatencySummary::default());
+        assert_eq!((empty.p50_ns, empty.p99_ns, empty.p999_ns), (0, 0, 0));
     }
 
     #[test]

@@ -16,8 +16,9 @@ use iceoryx2::port::update_connections::UpdateConnections as _;
 use iceoryx2::prelude::*;
 use ipc_types::services::{create_command_service, create_topic, node};
 use ipc_types::{
-    Cause, CommandKind, CommandResponse, EventSample, FixedText, LatencySummary, LoopStatsSample,
-    Mode, ObserverSample, ServiceNames, StateSample, TruthSample, HISTOGRAM_BUCKETS,
+    histogram_bucket, Cause, CommandKind, CommandResponse, EventSample, FixedText, LatencySummary,
+    LoopStatsSample, Mode, ObserverSample, ServiceNames, StateSample, TruthSample,
+    HISTOGRAM_BUCKETS, HISTOGRAM_UPPER_NS,
 };
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
@@ -85,11 +86,14 @@ const EVENTS: [(Mode, Mode, Cause, &str); 5] = [
     ),
 ];
 
+/// The upper edge of the bucket holding 45 µs: the 99th of the 100 samples below.
+const WAKEUP_P99_NS: u64 = HISTOGRAM_UPPER_NS[histogram_bucket(45_000)];
+
 fn wakeup_histogram() -> LatencySummary {
     let mut histogram = [0; HISTOGRAM_BUCKETS];
-    histogram[3] = 90; // 5..10 µs
-    histogram[5] = 9; // 20..50 µs
-    histogram[10] = 1; // 1..2 ms
+    histogram[histogram_bucket(7_000)] = 90;
+    histogram[histogram_bucket(45_000)] = 9;
+    histogram[histogram_bucket(1_500_000)] = 1;
     LatencySummary {
         count: 100,
         min_ns: 6_000,
@@ -536,7 +540,7 @@ fn check_recording(path: &Path, prefix: &str, expected: &[(String, u64)]) {
     assert_eq!(rec.observers[7].d_hat, d_hat(7));
     assert_eq!(rec.events[2].detail, EVENTS[2].3);
     assert_eq!(rec.events[2].to_name, "Fault");
-    assert_eq!(rec.loop_stats[0].wakeup.p99_ns, 50_000);
+    assert_eq!(rec.loop_stats[0].wakeup.p99_ns, WAKEUP_P99_NS);
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -606,7 +610,7 @@ fn monitor_once_json_is_consistent() {
         ls["cycles"].as_u64().map(|c| 4 * c)
     );
     assert_eq!(ls["overruns"], 3);
-    assert_eq!(ls["wakeup"]["p99_ns"], 50_000);
+    assert_eq!(ls["wakeup"]["p99_ns"], WAKEUP_P99_NS);
     assert_eq!(ls["wakeup"]["max_ns"], 1_500_000);
 
     // The transitions came from the events' history: the last one and the last fault.

@@ -1,0 +1,604 @@
+//! `balanced-latency`: in one run on one machine, cyclictest's wake-up latency as the floor,
+//! then the daemon at the same rate, priority and CPU against `balanced-sim` over the shm bus,
+//! alone and with monitors and a logger attached; one table of min / p50 / p99 / p99.9 / max
+//! and the daemon/cyclictest ratios. A benchmark: it reports, it asserts nothing about time.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Context, Result};
+use bench::cyclictest::CyclictestRun;
+use bench::dist::{Distribution, Summary};
+use bench::window::{Agreement, Collector, Window};
+use clap::Parser;
+use serde::Serialize;
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "balanced-latency",
+    version,
+    about = "Wake-up latency, compute time and sensor-to-actuation of the daemon against cyclictest"
+)]
+struct Cli {
+    /// Seconds each measurement runs (cyclictest, daemon alone, daemon with clients).
+    #[arg(long, default_value_t = 60)]
+    seconds: u64,
+    /// Repeat the three measurements this many times, interleaved, and pool the samples, so
+    /// that a shared machine's bad minute does not land on one of them only.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=20))]
+    rounds: u64,
+    /// Monitors attached in the third measurement (a logger is attached too).
+    #[arg(long, default_value_t = 8)]
+    monitors: usize,
+    /// SCHED_FIFO priority of cyclictest and of the daemon's control thread.
+    #[arg(long, default_value_t = 80)]
+    priority: u8,
+    /// CPU of cyclictest and of the daemon's control thread.
+    #[arg(long, default_value_t = 1)]
+    cpu: usize,
+    /// Control rate, Hz (cyclictest's interval is its period).
+    #[arg(long, default_value_t = 1000)]
+    rate_hz: u32,
+    /// Directory of the balanced binaries (default: this binary's).
+    #[arg(long)]
+    bin_dir: Option<PathBuf>,
+    /// The configurations to start from (deploy/config of this checkout by default).
+    #[arg(long)]
+    config_dir: Option<PathBuf>,
+    /// The cyclictest executable.
+    #[arg(long, default_value = "cyclictest")]
+    cyclictest: PathBuf,
+    /// Extra `[rt]` lines for the daemon's configuration, e.g. `cpu_dma_latency_us = 0`.
+    #[arg(long = "daemon-rt", value_name = "LINE")]
+    daemon_rt: Vec<String>,
+    /// Also write everything measured as JSON here.
+    #[arg(long)]
+    json: Option<PathBuf>,
+    /// Keep the scratch directory (configs, logs, the logger's MCAP) here instead of deleting it.
+    #[arg(long)]
+    keep: Option<PathBuf>,
+}
+
+/// A child whose stderr goes to a log file; killed on drop.
+struct Proc {
+    name: String,
+    child: Child,
+    log: PathBuf,
+}
+
+impl Proc {
+    fn spawn(name: &str, exe: &Path, args: &[&str], log: PathBuf) -> Result<Self> {
+        let stderr = std::fs::File::create(&log).with_context(|| format!("{}", log.display()))?;
+        let child = Command::new(exe)
+            .args(args)
+            .env("RUST_LOG", "info")
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(stderr)
+            .spawn()
+            .with_context(|| format!("starting {}", exe.display()))?;
+        Ok(Self {
+            name: name.to_string(),
+            child,
+            log,
+        })
+    }
+
+    fn alive(&mut self) -> bool {
+        matches!(self.child.try_wait(), Ok(None))
+    }
+
+    /// SIGTERM, then SIGKILL after `grace`. The exit status, `None` when it had to be killed.
+    fn stop(&mut self, grace: Duration) -> Option<ExitStatus> {
+        // SAFETY: signalling our own child.
+        unsafe { libc::kill(self.child.id() as i32, libc::SIGTERM) };
+        let deadline = Instant::now() + grace;
+        while Instant::now() < deadline {
+            if let Ok(Some(status)) = self.child.try_wait() {
+                return Some(status);
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+        None
+    }
+
+    fn log_tail(&self) -> String {
+        let text = std::fs::read_to_string(&self.log).unwrap_or_default();
+        let lines: Vec<&str> = text.lines().collect();
+        lines[lines.len().saturating_sub(15)..].join("\n")
+    }
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+struct Context_ {
+    cli: Cli,
+    bins: PathBuf,
+    configs: PathBuf,
+    scratch: PathBuf,
+}
+
+/// One daemon measurement.
+struct DaemonRun {
+    window: Window,
+    agreement: Agreement,
+}
+
+fn binary(ctx: &Context_, name: &str) -> Result<PathBuf> {
+    let path = ctx.bins.join(name);
+    if !path.is_file() {
+        bail!(
+            "{} is not built (cargo build --release --workspace)",
+            path.display()
+        );
+    }
+    Ok(path)
+}
+
+/// Writes `file` from the configuration directory into `dir`, with `edit` applied line by line.
+fn write_config(
+    ctx: &Context_,
+    dir: &Path,
+    file: &str,
+    edit: impl Fn(&str) -> Option<String>,
+) -> Result<PathBuf> {
+    let from = ctx.configs.join(file);
+    let text = std::fs::read_to_string(&from).with_context(|| format!("{}", from.display()))?;
+    let mut out = String::new();
+    for line in text.lines() {
+        out.push_str(&edit(line).unwrap_or_else(|| line.to_string()));
+        out.push('\n');
+    }
+    let path = dir.join(file);
+    std::fs::write(&path, out).with_context(|| format!("{}", path.display()))?;
+    Ok(path)
+}
+
+/// Replaces `key = …` lines of a configuration; counts what it replaced.
+fn replacing<'a>(
+    pairs: &'a [(&'a str, String)],
+    hits: &'a std::cell::RefCell<Vec<&'a str>>,
+) -> impl Fn(&str) -> Option<String> + 'a {
+    move |line| {
+        let key = line.split('=').next()?.trim();
+        let (k, v) = pairs.iter().find(|(k, _)| *k == key)?;
+        hits.borrow_mut().push(k);
+        Some(format!("{k} = {v}"))
+    }
+}
+
+fn daemon_run(ctx: &Context_, label: &str, clients: usize) -> Result<DaemonRun> {
+    let cli = &ctx.cli;
+    let prefix = format!("lat{}-{label}", std::process::id());
+    let dir = ctx.scratch.join(label);
+    std::fs::create_dir_all(&dir)?;
+    std::fs::copy(ctx.configs.join("robot.toml"), dir.join("robot.toml"))
+        .context("copying robot.toml")?;
+    let quoted = format!("\"{prefix}\"");
+    let mut rt_extra = String::new();
+    for line in &cli.daemon_rt {
+        writeln!(rt_extra, "{line}")?;
+    }
+    let daemon_pairs = [
+        ("prefix", quoted.clone()),
+        ("priority", cli.priority.to_string()),
+        ("cpu", cli.cpu.to_string()),
+        // A daemon that cannot get SCHED_FIFO would measure something else: refuse instead.
+        ("require_rt", format!("true\n{rt_extra}")),
+        ("rate_hz", f64::from(cli.rate_hz).to_string()),
+    ];
+    let hits = std::cell::RefCell::new(Vec::new());
+    let daemon_cfg = write_config(ctx, &dir, "paper.toml", replacing(&daemon_pairs, &hits))?;
+    for (k, _) in &daemon_pairs {
+        if !hits.borrow().contains(k) {
+            bail!("paper.toml has no `{k} =` line to set");
+        }
+    }
+    let sim_pairs = [
+        ("prefix", quoted),
+        ("rate_hz", f64::from(cli.rate_hz).to_string()),
+    ];
+    let sim_hits = std::cell::RefCell::new(Vec::new());
+    let sim_cfg = write_config(ctx, &dir, "sim.toml", replacing(&sim_pairs, &sim_hits))?;
+    let bus = format!("shm:{prefix}");
+    let path = |p: &Path| p.to_string_lossy().into_owned();
+
+    let mut sim = Proc::spawn(
+        "balanced-sim",
+        &binary(ctx, "balanced-sim")?,
+        &[
+            "run",
+            "--bus",
+            &bus,
+            "--config",
+            &path(&sim_cfg),
+            "--scenario",
+            "circle",
+        ],
+        dir.join("sim.log"),
+    )?;
+    std::thread::sleep(Duration::from_millis(300));
+    let mut daemon = Proc::spawn(
+        "balanced",
+        &binary(ctx, "balanced")?,
+        &["run", "--config", &path(&daemon_cfg), "--bus", &bus],
+        dir.join("daemon.log"),
+    )?;
+    let collector = Collector::start(&prefix, Duration::from_secs(15))
+        .with_context(|| format!("daemon log:\n{}", daemon.log_tail()))?;
+    let mut attached = Vec::new();
+    for i in 0..clients {
+        attached.push(Proc::spawn(
+            "balanced-monitor",
+            &binary(ctx, "balanced-monitor")?,
+            &["--prefix", &prefix, "--interval-ms", "100"],
+            dir.join(format!("monitor-{i}.log")),
+        )?);
+    }
+    if clients > 0 {
+        let mcap = dir.join("run.mcap");
+        attached.push(Proc::spawn(
+            "balanced-log",
+            &binary(ctx, "balanced-log")?,
+            &["--prefix", &prefix, "--out", &path(&mcap)],
+            dir.join("logger.log"),
+        )?);
+    }
+    let deadline = Instant::now() + Duration::from_secs(15);
+    while collector.running_periods() == 0 {
+        if Instant::now() > deadline || !daemon.alive() {
+            bail!(
+                "the daemon did not reach Running; its log:\n{}",
+                daemon.log_tail()
+            );
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let warmup = Duration::from_secs(2);
+    std::thread::sleep(warmup + Duration::from_secs(cli.seconds));
+    for p in &mut attached {
+        if !p.alive() {
+            bail!("{} ended during the run:\n{}", p.name, p.log_tail());
+        }
+    }
+    // The collector stops before the daemon, so the window ends while it is still Running.
+    let received = collector.finish()?;
+    for p in &mut attached {
+        p.stop(Duration::from_secs(5));
+    }
+    let daemon_status = daemon.stop(Duration::from_secs(5));
+    sim.stop(Duration::from_secs(5));
+    if !daemon_status.is_some_and(|s| s.success()) {
+        bail!(
+            "the daemon did not stop cleanly ({daemon_status:?}); its log:\n{}",
+            daemon.log_tail()
+        );
+    }
+    let skip = (warmup.as_secs_f64() * f64::from(cli.rate_hz)) as usize;
+    let window = Window::select(&received, skip)?;
+    let agreement = window.agreement()?;
+    Ok(DaemonRun { window, agreement })
+}
+
+/// Pooled samples of one measurement over the rounds.
+#[derive(Default)]
+struct Pooled {
+    wake: Distribution,
+    compute: Distribution,
+    sense_to_act: Distribution,
+    missed: u64,
+    periods: u64,
+    agreements: Vec<Agreement>,
+}
+
+impl Pooled {
+    fn add(&mut self, run: DaemonRun) {
+        self.wake = self.wake.merged(&run.window.wake());
+        self.compute = self.compute.merged(&run.window.compute());
+        self.sense_to_act = self.sense_to_act.merged(&run.window.sense_to_act());
+        self.missed += run.window.missed();
+        self.periods += run.window.cycles();
+        self.agreements.push(run.agreement);
+    }
+}
+
+#[derive(Serialize)]
+struct Row {
+    name: String,
+    summary: Option<Summary>,
+    /// Wake-ups later than one period (skipped deadlines for the daemon's "skipped" row).
+    late: u64,
+}
+
+#[derive(Serialize)]
+struct Report {
+    seconds: u64,
+    rounds: u64,
+    monitors: usize,
+    priority: u8,
+    cpu: usize,
+    rate_hz: u32,
+    pm_qos: Option<String>,
+    rows: Vec<Row>,
+    daemon_skipped_deadlines: u64,
+    loaded_skipped_deadlines: u64,
+    agreements_alone: Vec<Agreement>,
+    agreements_loaded: Vec<Agreement>,
+}
+
+fn us(ns: u64) -> String {
+    format!("{:.1}", ns as f64 / 1e3)
+}
+
+fn ratio(a: Option<Summary>, b: Option<Summary>, f: fn(&Summary) -> u64) -> String {
+    match (a, b) {
+        (Some(a), Some(b)) if f(&b) > 0 => format!("{:.2}", f(&a) as f64 / f(&b) as f64),
+        _ => "-".into(),
+    }
+}
+
+fn main() -> Result<()> {
+    let cli = Cli::parse();
+    let exe = std::env::current_exe().context("this executable's path")?;
+    let bins = match &cli.bin_dir {
+        Some(d) => d.clone(),
+        None => exe.parent().context("this executable's directory")?.into(),
+    };
+    let configs = cli
+        .config_dir
+        .clone()
+        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/config"));
+    let scratch = match &cli.keep {
+        Some(d) => d.clone(),
+        None => std::env::temp_dir().join(format!("balanced-latency-{}", std::process::id())),
+    };
+    std::fs::create_dir_all(&scratch)?;
+    let ctx = Context_ {
+        cli,
+        bins,
+        configs,
+        scratch,
+    };
+    let result = measure(&ctx);
+    if ctx.cli.keep.is_none() {
+        let _ = std::fs::remove_dir_all(&ctx.scratch);
+    }
+    result
+}
+
+fn measure(ctx: &Context_) -> Result<()> {
+    let cli = &ctx.cli;
+    let period_ns = 1_000_000_000 / u64::from(cli.rate_hz);
+    let cyclictest = CyclictestRun {
+        priority: cli.priority,
+        cpu: cli.cpu,
+        interval_us: period_ns / 1000,
+        duration: Duration::from_secs(cli.seconds),
+    };
+    let mut floor = Distribution::default();
+    let mut pm_qos = None;
+    let mut alone = Pooled::default();
+    let mut loaded = Pooled::default();
+    for round in 0..cli.rounds {
+        eprintln!(
+            "round {}/{}: cyclictest {} s",
+            round + 1,
+            cli.rounds,
+            cli.seconds
+        );
+        let ct = cyclictest.run(&cli.cyclictest)?;
+        pm_qos = ct.pm_qos.clone();
+        floor = floor.merged(&Distribution::new(ct.latencies_ns));
+        eprintln!(
+            "round {}/{}: daemon alone {} s",
+            round + 1,
+            cli.rounds,
+            cli.seconds
+        );
+        alone.add(daemon_run(ctx, &format!("alone{round}"), 0)?);
+        eprintln!(
+            "round {}/{}: daemon with {} monitors and a logger {} s",
+            round + 1,
+            cli.rounds,
+            cli.monitors,
+            cli.seconds
+        );
+        loaded.add(daemon_run(ctx, &format!("loaded{round}"), cli.monitors)?);
+    }
+
+    let with = format!("+{} monitors, logger", cli.monitors);
+    let rows = vec![
+        Row {
+            name: "cyclictest wake-up".into(),
+            summary: floor.summary(),
+            late: floor.count_above(period_ns),
+        },
+        Row {
+            name: "daemon wake-up".into(),
+            summary: alone.wake.summary(),
+            late: alone.wake.count_above(period_ns),
+        },
+        Row {
+            name: "daemon compute".into(),
+            summary: alone.compute.summary(),
+            late: alone.compute.count_above(period_ns),
+        },
+        Row {
+            name: "daemon sensor-to-actuation".into(),
+            summary: alone.sense_to_act.summary(),
+            late: alone.sense_to_act.count_above(period_ns),
+        },
+        Row {
+            name: format!("daemon wake-up {with}"),
+            summary: loaded.wake.summary(),
+            late: loaded.wake.count_above(period_ns),
+        },
+        Row {
+            name: format!("daemon compute {with}"),
+            summary: loaded.compute.summary(),
+            late: loaded.compute.count_above(period_ns),
+        },
+        Row {
+            name: format!("daemon sensor-to-actuation {with}"),
+            summary: loaded.sense_to_act.summary(),
+            late: loaded.sense_to_act.count_above(period_ns),
+        },
+    ];
+
+    let mut out = String::new();
+    writeln!(
+        out,
+        "{} s x {} round(s) each, 1/{} s period, SCHED_FIFO {} on CPU {}{}",
+        cli.seconds,
+        cli.rounds,
+        cli.rate_hz,
+        cli.priority,
+        cli.cpu,
+        pm_qos
+            .as_deref()
+            .map_or(String::new(), |q| format!(" (cyclictest: {q})"))
+    )?;
+    writeln!(out)?;
+    writeln!(
+        out,
+        "| µs | n | min | p50 | p99 | p99.9 | max | > 1 period |"
+    )?;
+    writeln!(out, "|---|---:|---:|---:|---:|---:|---:|---:|")?;
+    for r in &rows {
+        match r.summary {
+            Some(s) => writeln!(
+                out,
+                "| {} | {} | {} | {} | {} | {} | {} | {} |",
+                r.name,
+                s.count,
+                us(s.min_ns),
+                us(s.p50_ns),
+                us(s.p99_ns),
+                us(s.p999_ns),
+                us(s.max_ns),
+                r.late
+            )?,
+            None => writeln!(out, "| {} | 0 | | | | | | |", r.name)?,
+        }
+    }
+    let (ct, a, l) = (rows[0].summary, rows[1].summary, rows[4].summary);
+    writeln!(out)?;
+    writeln!(out, "| wake-up ratio | min | p50 | p99 | p99.9 | max |")?;
+    writeln!(out, "|---|---:|---:|---:|---:|---:|")?;
+    for (name, x, y) in [
+        ("daemon / cyclictest", a, ct),
+        (&*format!("daemon {with} / cyclictest"), l, ct),
+        (&*format!("daemon {with} / daemon"), l, a),
+    ] {
+        writeln!(
+            out,
+            "| {name} | {} | {} | {} | {} | {} |",
+            ratio(x, y, |s| s.min_ns),
+            ratio(x, y, |s| s.p50_ns),
+            ratio(x, y, |s| s.p99_ns),
+            ratio(x, y, |s| s.p999_ns),
+            ratio(x, y, |s| s.max_ns),
+        )?;
+    }
+    writeln!(out)?;
+    let per_k = |n: u64, of: u64| 1000.0 * n as f64 / of.max(1) as f64;
+    writeln!(
+        out,
+        "skipped deadlines: daemon {} in {} periods ({:.2}/1000), {with} {} in {} ({:.2}/1000); cyclictest wake-ups later than a period: {} in {} ({:.2}/1000)",
+        alone.missed,
+        alone.periods,
+        per_k(alone.missed, alone.periods),
+        loaded.missed,
+        loaded.periods,
+        per_k(loaded.missed, loaded.periods),
+        rows[0].late,
+        floor.len(),
+        per_k(rows[0].late, floor.len() as u64),
+    )?;
+    for (name, pooled) in [("alone", &alone), (&*with, &loaded)] {
+        for (i, ag) in pooled.agreements.iter().enumerate() {
+            writeln!(
+                out,
+                "{}",
+                agreement_line(&format!("{name}, round {}", i + 1), ag)
+            )?;
+        }
+    }
+    print!("{out}");
+
+    if let Some(path) = &cli.json {
+        let report = Report {
+            seconds: cli.seconds,
+            rounds: cli.rounds,
+            monitors: cli.monitors,
+            priority: cli.priority,
+            cpu: cli.cpu,
+            rate_hz: cli.rate_hz,
+            pm_qos,
+            daemon_skipped_deadlines: alone.missed,
+            loaded_skipped_deadlines: loaded.missed,
+            rows,
+            agreements_alone: alone.agreements,
+            agreements_loaded: loaded.agreements,
+        };
+        std::fs::write(path, serde_json::to_vec_pretty(&report)?)
+            .with_context(|| format!("{}", path.display()))?;
+    }
+    Ok(())
+}
+
+/// One line on whether the daemon's published statistics match its per-period samples.
+fn agreement_line(name: &str, a: &Agreement) -> String {
+    let mut line = format!(
+        "published loop statistics ({name}): {} periods, {} not received; ",
+        a.cycles, a.lost
+    );
+    if a.holds() {
+        line.push_str("histograms identical to the per-period samples for ");
+        let names: Vec<&str> = a.metrics.iter().map(|m| m.name).collect();
+        line.push_str(&names.join(", "));
+        let _ = write!(
+            line,
+            "; skipped deadlines {} = {}",
+            a.overruns_published, a.overruns_sampled
+        );
+    } else {
+        line.push_str("DISAGREE:");
+        if a.overruns_published != a.overruns_sampled {
+            let _ = write!(
+                line,
+                " skipped deadlines published {} vs sampled {};",
+                a.overruns_published, a.overruns_sampled
+            );
+        }
+        for m in &a.metrics {
+            if !m.histograms_identical || m.published_count != m.sampled_count {
+                let _ = write!(
+                    line,
+                    " {} histogram of {} vs {} samples;",
+                    m.name, m.published_count, m.sampled_count
+                );
+            }
+            for q in m.quantiles.iter().filter(|q| !q.same_bucket) {
+                let _ = write!(
+                    line,
+                    " {} {} exact {} µs, published ≤ {} µs;",
+                    m.name,
+                    q.label,
+                    us(q.exact_ns),
+                    us(q.published_ns)
+                );
+            }
+        }
+    }
+    line
+}
