@@ -53,6 +53,10 @@ struct Cli {
     /// Extra `[rt]` lines for the daemon's configuration, e.g. `cpu_dma_latency_us = 0`.
     #[arg(long = "daemon-rt", value_name = "LINE")]
     daemon_rt: Vec<String>,
+    /// Let the simulator run on the control thread's CPU too (by default it is kept off it: on
+    /// the robot, the drives and sensors it stands in for are not processes on that CPU).
+    #[arg(long)]
+    sim_anywhere: bool,
     /// Also write everything measured as JSON here.
     #[arg(long)]
     json: Option<PathBuf>,
@@ -70,8 +74,40 @@ struct Proc {
 
 impl Proc {
     fn spawn(name: &str, exe: &Path, args: &[&str], log: PathBuf) -> Result<Self> {
+        Self::spawn_on(name, exe, args, log, None)
+    }
+
+    /// [`Proc::spawn`], confined to `cpus` when given.
+    fn spawn_on(
+        name: &str,
+        exe: &Path,
+        args: &[&str],
+        log: PathBuf,
+        cpus: Option<&[usize]>,
+    ) -> Result<Self> {
         let stderr = std::fs::File::create(&log).with_context(|| format!("{}", log.display()))?;
-        let child = Command::new(exe)
+        let mut command = Command::new(exe);
+        if let Some(cpus) = cpus {
+            // SAFETY: cpu_set_t is plain data; an all-zero set is valid (CPU_ZERO).
+            let mut set: libc::cpu_set_t = unsafe { std::mem::zeroed() };
+            for &c in cpus {
+                // SAFETY: the CPUs come from this process's own affinity, below CPU_SETSIZE.
+                unsafe { libc::CPU_SET(c, &mut set) };
+            }
+            use std::os::unix::process::CommandExt;
+            // SAFETY: sched_setaffinity is async-signal-safe and touches only the copied set.
+            unsafe {
+                command.pre_exec(move || {
+                    if libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) == 0
+                    {
+                        Ok(())
+                    } else {
+                        Err(std::io::Error::last_os_error())
+                    }
+                });
+            }
+        }
+        let child = command
             .args(args)
             .env("RUST_LOG", "info")
             .stdin(Stdio::null())
@@ -212,7 +248,13 @@ fn daemon_run(ctx: &Context_, label: &str, clients: usize) -> Result<DaemonRun> 
     let bus = format!("shm:{prefix}");
     let path = |p: &Path| p.to_string_lossy().into_owned();
 
-    let mut sim = Proc::spawn(
+    let sim_cpus = if cli.sim_anywhere {
+        None
+    } else {
+        let others = cpus_except(cli.cpu)?;
+        (!others.is_empty()).then_some(others)
+    };
+    let mut sim = Proc::spawn_on(
         "balanced-sim",
         &binary(ctx, "balanced-sim")?,
         &[
@@ -225,6 +267,7 @@ fn daemon_run(ctx: &Context_, label: &str, clients: usize) -> Result<DaemonRun> 
             "circle",
         ],
         dir.join("sim.log"),
+        sim_cpus.as_deref(),
     )?;
     std::thread::sleep(Duration::from_millis(300));
     let mut daemon = Proc::spawn(
@@ -284,9 +327,25 @@ fn daemon_run(ctx: &Context_, label: &str, clients: usize) -> Result<DaemonRun> 
         );
     }
     let skip = (warmup.as_secs_f64() * f64::from(cli.rate_hz)) as usize;
-    let window = Window::select(&received, skip)?;
+    let window = Window::select(&received, skip)
+        .with_context(|| format!("the daemon's log:\n{}", daemon.log_tail()))?;
     let agreement = window.agreement()?;
     Ok(DaemonRun { window, agreement })
+}
+
+/// The CPUs this process may use, but `cpu`.
+fn cpus_except(cpu: usize) -> Result<Vec<usize>> {
+    // SAFETY: cpu_set_t is plain data; an all-zero set is valid (CPU_ZERO).
+    let mut set: libc::cpu_set_t = unsafe { std::mem::zeroed() };
+    // SAFETY: pid 0 is this thread; the size matches the set passed.
+    if unsafe { libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut set) } != 0
+    {
+        bail!("sched_getaffinity: {}", std::io::Error::last_os_error());
+    }
+    Ok((0..libc::CPU_SETSIZE as usize)
+        // SAFETY: c is below CPU_SETSIZE.
+        .filter(|&c| c != cpu && unsafe { libc::CPU_ISSET(c, &set) })
+        .collect())
 }
 
 /// Pooled samples of one measurement over the rounds.

@@ -21,6 +21,7 @@ use crate::dist::{Distribution, QUANTILES};
 pub struct PeriodTiming {
     pub seq: u64,
     pub mode: u8,
+    pub cause: u8,
     pub wake_ns: u64,
     pub compute_ns: u64,
     pub sense_to_act_ns: Option<u64>,
@@ -32,6 +33,7 @@ impl From<&StateSample> for PeriodTiming {
         Self {
             seq: s.seq,
             mode: s.mode,
+            cause: s.cause,
             wake_ns: s.wake_latency_ns.into(),
             compute_ns: s.compute_ns.into(),
             sense_to_act_ns: (s.sense_to_act_ns != NO_SENSOR_FRAME)
@@ -49,8 +51,12 @@ pub enum WindowError {
     NoService(&'static str, Duration),
     #[error("no loop-statistics snapshots bracket {0} state samples in Running; was the run too short or the daemon not running?")]
     NoWindow(usize),
-    #[error("the daemon left Running during the window (period {seq}: mode {mode})")]
-    LeftRunning { seq: u64, mode: u8 },
+    #[error("the daemon left Running during the window: period {seq} is in {mode}, cause {cause}")]
+    LeftRunning {
+        seq: u64,
+        mode: String,
+        cause: String,
+    },
     #[error("the loop statistics went backwards between snapshots (cycles {start} → {end}): did the daemon restart?")]
     Backwards { start: u64, end: u64 },
 }
@@ -203,13 +209,64 @@ impl Window {
         if let Some(p) = inside.iter().find(|p| p.mode != running) {
             return Err(WindowError::LeftRunning {
                 seq: p.seq,
-                mode: p.mode,
+                mode: Mode::try_from(p.mode)
+                    .map_or_else(|_| p.mode.to_string(), |m| m.name().into()),
+                cause: ipc_types::Cause::try_from(p.cause)
+                    .map_or_else(|_| p.cause.to_string(), |c| c.name().into()),
             });
         }
         Ok(Window {
             start: **start,
             end: **end,
             periods: inside,
+        })
+    }
+
+    /// The widest window of [`Window::select`]'s kind in which every period reached the
+    /// collector (a loaded machine can make a subscriber miss some); `None` if there is none.
+    pub fn select_gap_free(received: &Received, skip: usize) -> Option<Window> {
+        let widest = Window::select(received, skip).ok()?;
+        if widest.lost() == 0 {
+            return Some(widest);
+        }
+        let mut snaps: Vec<LoopStatsSample> = received
+            .stats
+            .iter()
+            .filter(|s| s.cycles >= widest.start.cycles && s.cycles <= widest.end.cycles)
+            .copied()
+            .collect();
+        snaps.sort_by_key(|s| s.cycles);
+        let seqs: Vec<u64> = widest.periods.iter().map(|p| p.seq).collect();
+        // Runs of consecutive periods, as [first, last + 1).
+        let mut runs = Vec::new();
+        let mut start = 0;
+        for i in 1..=seqs.len() {
+            if i == seqs.len() || seqs[i] != seqs[i - 1] + 1 {
+                runs.push((seqs[start], seqs[i - 1] + 1));
+                start = i;
+            }
+        }
+        let mut best: Option<(LoopStatsSample, LoopStatsSample)> = None;
+        for (from, to) in runs {
+            let first = snaps.iter().find(|s| s.cycles >= from);
+            let last = snaps.iter().rev().find(|s| s.cycles <= to);
+            if let (Some(a), Some(b)) = (first, last) {
+                let width = b.cycles.saturating_sub(a.cycles);
+                if width > 0 && best.is_none_or(|(x, y)| width > y.cycles - x.cycles) {
+                    best = Some((*a, *b));
+                }
+            }
+        }
+        let (start, end) = best?;
+        Some(Window {
+            periods: widest
+                .periods
+                .iter()
+                .filter(|p| p.seq >= start.cycles && p.seq < end.cycles)
+                .copied()
+                .collect(),
+            start,
+            end,
         })
     }
 
@@ -398,5 +455,92 @@ impl Agreement {
                     && m.published_max_ns >= m.sampled_max_ns
                     && m.quantiles.iter().all(|q| q.same_bucket)
             })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn period(seq: u64) -> PeriodTiming {
+        PeriodTiming {
+            seq,
+            mode: Mode::Running.code(),
+            cause: 0,
+            wake_ns: 20_000 + (seq * 7919) % 50_000,
+            compute_ns: 5_000 + seq % 3_000,
+            sense_to_act_ns: (seq % 10 != 0).then_some(3_000 + seq % 1_000),
+            missed: u64::from(seq % 50 == 0),
+        }
+    }
+
+    /// A snapshot of the loop's statistics after `cycles` periods of [`period`].
+    fn snapshot(cycles: u64) -> LoopStatsSample {
+        let mut s = LoopStatsSample {
+            cycles,
+            period_ns: 1_000_000,
+            ..Default::default()
+        };
+        for p in (0..cycles).map(period) {
+            s.overruns += p.missed;
+            s.wakeup.histogram[histogram_bucket(p.wake_ns)] += 1;
+            s.wakeup.max_ns = s.wakeup.max_ns.max(p.wake_ns);
+            s.compute.histogram[histogram_bucket(p.compute_ns)] += 1;
+            s.compute.max_ns = s.compute.max_ns.max(p.compute_ns);
+            if let Some(ns) = p.sense_to_act_ns {
+                s.sense_to_act.histogram[histogram_bucket(ns)] += 1;
+                s.sense_to_act.max_ns = s.sense_to_act.max_ns.max(ns);
+            }
+        }
+        s
+    }
+
+    fn received(seqs: impl Iterator<Item = u64>, snapshots: &[u64]) -> Received {
+        Received {
+            periods: seqs.map(period).collect(),
+            stats: snapshots.iter().map(|&c| snapshot(c)).collect(),
+        }
+    }
+
+    #[test]
+    fn consistent_statistics_agree() {
+        let r = received(0..1000, &[100, 300, 600, 900]);
+        let w = Window::select(&r, 50).unwrap();
+        assert_eq!((w.start.cycles, w.end.cycles), (100, 900));
+        let a = w.agreement().unwrap();
+        assert!(a.holds(), "{a:#?}");
+        assert_eq!(a.cycles, 800);
+        assert_eq!(a.overruns_sampled, 16);
+    }
+
+    #[test]
+    fn a_published_histogram_off_by_one_sample_disagrees() {
+        let mut r = received(0..1000, &[100, 900]);
+        r.stats[1].compute.histogram[histogram_bucket(4_000_000)] += 1;
+        let a = Window::select(&r, 50).unwrap().agreement().unwrap();
+        assert!(!a.holds());
+        let compute = a.metrics.iter().find(|m| m.name == "compute").unwrap();
+        assert!(!compute.histograms_identical);
+        assert_eq!(compute.published_count, compute.sampled_count + 1);
+    }
+
+    #[test]
+    fn lost_periods_are_counted_and_avoided_when_asked() {
+        let r = received((0..1000).filter(|&s| s != 450), &[100, 300, 600, 900]);
+        let widest = Window::select(&r, 50).unwrap();
+        assert_eq!(widest.lost(), 1);
+        assert!(!widest.agreement().unwrap().holds());
+        let clean = Window::select_gap_free(&r, 50).unwrap();
+        assert_eq!((clean.start.cycles, clean.end.cycles), (600, 900));
+        assert!(clean.agreement().unwrap().holds());
+    }
+
+    #[test]
+    fn a_fault_inside_the_window_is_an_error_naming_it() {
+        let mut r = received(0..1000, &[100, 900]);
+        r.periods[500].mode = Mode::Fault.code();
+        r.periods[500].cause = ipc_types::Cause::SensorStale.code();
+        let err = Window::select(&r, 50).unwrap_err().to_string();
+        assert!(err.contains("Fault") && err.contains("period 500"), "{err}");
     }
 }

@@ -19,6 +19,18 @@ pub struct RtConfig {
     pub require_rt: bool,
     /// Lock all memory (mlockall) so that page faults cannot stall the loop.
     pub lock_memory: bool,
+    /// Hold a PM QoS request for at most this idle-exit latency, µs, on /dev/cpu_dma_latency
+    /// while running (0: CPUs stay out of deep idle states); absent: leave power management
+    /// alone.
+    #[serde(default)]
+    pub cpu_dma_latency_us: Option<u32>,
+    /// Keep the daemon's other threads (commands, publishing) off the control thread's CPU.
+    #[serde(default = "default_true")]
+    pub exclusive_cpu: bool,
+}
+
+fn default_true() -> bool {
+    true
 }
 
 /// Which bus, and how fast it is.

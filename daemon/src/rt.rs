@@ -57,6 +57,7 @@ pub enum RtPart {
     Scheduling,
     Affinity,
     MemoryLock,
+    PmQos,
 }
 
 impl fmt::Display for RtPart {
@@ -65,6 +66,7 @@ impl fmt::Display for RtPart {
             RtPart::Scheduling => "SCHED_FIFO scheduling",
             RtPart::Affinity => "CPU affinity",
             RtPart::MemoryLock => "memory locking (mlockall)",
+            RtPart::PmQos => "the CPU idle-latency request (/dev/cpu_dma_latency)",
         })
     }
 }
@@ -297,6 +299,70 @@ where
         .name(name.to_owned())
         .stack_size(stack_size)
         .spawn(move || body(make_current_thread_realtime(&settings)))
+}
+
+/// A PM QoS request on `/dev/cpu_dma_latency`: while it is held, no CPU enters an idle state
+/// whose exit latency exceeds the requested bound, so a wake-up does not first pay for leaving a
+/// deep C-state. The kernel drops the request when the file is closed (on drop, or when the
+/// process dies).
+#[derive(Debug)]
+pub struct PmQosRequest {
+    _file: std::fs::File,
+    pub latency_us: u32,
+}
+
+/// Where the CPU-wide PM QoS requests are made.
+pub const CPU_DMA_LATENCY: &str = "/dev/cpu_dma_latency";
+
+impl PmQosRequest {
+    /// Holds a request for at most `latency_us` µs of idle-exit latency, made through `path`
+    /// (normally [`CPU_DMA_LATENCY`]).
+    pub fn hold(path: &std::path::Path, latency_us: u32) -> Result<Self, RtError> {
+        use std::io::Write;
+        let fail = |e: std::io::Error| RtError::Os {
+            part: RtPart::PmQos,
+            reason: format!("{}: {e}", path.display()),
+        };
+        let mut file = std::fs::OpenOptions::new()
+            .write(true)
+            .open(path)
+            .map_err(fail)?;
+        // The device takes the bound as a native-endian 32-bit integer.
+        file.write_all(&latency_us.to_ne_bytes()).map_err(fail)?;
+        Ok(Self {
+            _file: file,
+            latency_us,
+        })
+    }
+}
+
+/// Moves the calling thread (and the threads it spawns from now on) off `cpu`, onto the other
+/// CPUs it may use, so that the control thread pinned there shares it with nothing of this
+/// process. Returns the CPUs it now runs on; leaves the affinity alone and returns `None` when
+/// `cpu` is the only one allowed.
+pub fn leave_cpu(cpu: usize) -> Result<Option<Vec<usize>>, RtError> {
+    let others: Vec<usize> = current_affinity()?
+        .into_iter()
+        .filter(|&c| c != cpu)
+        .collect();
+    if others.is_empty() {
+        return Ok(None);
+    }
+    // SAFETY: cpu_set_t is plain data; an all-zero set is valid (CPU_ZERO).
+    let mut set: libc::cpu_set_t = unsafe { std::mem::zeroed() };
+    for &c in &others {
+        // SAFETY: c came from the current set, so it is below CPU_SETSIZE.
+        unsafe { libc::CPU_SET(c, &mut set) };
+    }
+    // SAFETY: pid 0 is the calling thread; the size matches the set passed.
+    let rc = unsafe { libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) };
+    if rc != 0 {
+        return Err(RtError::Os {
+            part: RtPart::Affinity,
+            reason: errno_name(last_errno()),
+        });
+    }
+    Ok(Some(others))
 }
 
 fn set_fifo(priority: u8) -> Result<(), i32> {

@@ -19,7 +19,8 @@ use crate::control_loop::{ControlLoop, Input, LoopSetup};
 use crate::ipc::{decide, publisher, publishing, stats_sample, RingSink};
 use crate::loop_stats::{stats_handoff, LoopStats};
 use crate::rt::{
-    spawn_realtime, Clock, MonotonicClock, PeriodicTimer, RtError, RtReport, RtSettings,
+    leave_cpu, spawn_realtime, Clock, MonotonicClock, PeriodicTimer, PmQosRequest, RtError,
+    RtReport, RtSettings, CPU_DMA_LATENCY,
 };
 use crate::safety::{Request, Thresholds};
 
@@ -156,6 +157,23 @@ pub fn run(cfg: DaemonConfig, bus_override: Option<BusSpec>) -> Result<()> {
         lock_memory: cfg.rt.lock_memory,
         ..RtSettings::default()
     };
+    // Held until run() returns: the kernel drops the request when the file closes.
+    let _pm_qos = match cfg.rt.cpu_dma_latency_us {
+        None => None,
+        Some(us) => match PmQosRequest::hold(std::path::Path::new(CPU_DMA_LATENCY), us) {
+            Ok(request) => {
+                tracing::info!(latency_us = us, "CPU idle states limited (PM QoS)");
+                Some(request)
+            }
+            Err(e) if cfg.rt.require_rt => {
+                bail!("rt.cpu_dma_latency_us (rt.require_rt = true): {e}")
+            }
+            Err(e) => {
+                tracing::warn!("running without rt.cpu_dma_latency_us: {e}");
+                None
+            }
+        },
+    };
     let rt_stop = Arc::clone(&stop);
     let rt_mode = Arc::clone(&mode);
     let handle = spawn_realtime("balanced-rt", 2 << 20, rt, move |setup_result| {
@@ -195,6 +213,16 @@ pub fn run(cfg: DaemonConfig, bus_override: Option<BusSpec>) -> Result<()> {
             bail!("real-time setup refused (rt.require_rt = true): {e}");
         }
         Err(_) => bail!("the real-time thread ended during setup"),
+    }
+    // This thread and the publisher spawned next stay off the control thread's CPU.
+    if let (true, Some(cpu)) = (cfg.rt.exclusive_cpu, cfg.rt.cpu) {
+        match leave_cpu(cpu) {
+            Ok(Some(others)) => tracing::info!(?others, "other threads kept off CPU {cpu}"),
+            Ok(None) => {
+                tracing::warn!("CPU {cpu} is the only one allowed: the control thread shares it")
+            }
+            Err(e) => tracing::warn!("could not keep other threads off CPU {cpu}: {e}"),
+        }
     }
     // Publishing (and logging the loop's transitions) happens here, off the real-time thread.
     let rt_done = Arc::new(AtomicBool::new(false));

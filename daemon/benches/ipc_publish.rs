@@ -1,0 +1,68 @@
+//! One state sample on its way out of the daemon: the real-time side's push into the ring
+//! ([`RingSink`]), and one iceoryx2 publication (loan, write, send) as the publisher thread makes
+//! it, with a subscriber attached.
+//!
+//! `cargo bench -p daemon --bench ipc_publish`
+
+use std::hint::black_box;
+
+use criterion::{criterion_group, criterion_main, Criterion};
+use daemon::control_loop::Sink;
+use daemon::ipc::{publisher, publishing, RING_CAPACITY};
+use iceoryx2::prelude::*;
+use ipc_types::services::{node, subscribe};
+use ipc_types::{ServiceNames, StateSample};
+
+fn bench(c: &mut Criterion) {
+    let pid = std::process::id();
+    let monitor = node("bench-publish-monitor").unwrap();
+
+    // The ring push, the only publishing cost the control cycle pays. The ring is emptied
+    // (into iceoryx2) before it fills, once per RING_CAPACITY / 2 pushes.
+    let names = ServiceNames::new(&format!("bench-ring-{pid}")).unwrap();
+    let daemon = node("bench-publish-daemon").unwrap();
+    let (mut sink, mut publishers) = publishing(&daemon, &names).unwrap();
+    let _states = subscribe::<StateSample>(&monitor, &names).unwrap();
+    let mut sample = StateSample::default();
+    c.bench_function("ring_push_state", |b| {
+        b.iter(|| {
+            sample.seq += 1;
+            sink.state(black_box(&sample));
+            if sample.seq % (RING_CAPACITY as u64 / 2) == 0 {
+                publishers.pump(|_| {});
+            }
+        })
+    });
+    assert_eq!(sink.lost, 0, "the ring overflowed: the figure is wrong");
+
+    // One publication on iceoryx2. The subscriber is drained now and then; its buffer
+    // overflowing would only recycle its oldest samples.
+    let names = ServiceNames::new(&format!("bench-publish-{pid}")).unwrap();
+    let state_publisher = publisher::<StateSample>(&daemon, &names).unwrap();
+    let states = subscribe::<StateSample>(&monitor, &names).unwrap();
+    let mut k = 0u64;
+    c.bench_function("iceoryx2_publish_state", |b| {
+        b.iter(|| {
+            k += 1;
+            sample.seq = k;
+            let loan = state_publisher.loan_uninit().expect("loan");
+            loan.write_payload(black_box(sample)).send().expect("send");
+            if k % 32 == 0 {
+                while states.receive().unwrap().is_some() {}
+            }
+        })
+    });
+    while states.receive().unwrap().is_some() {}
+    c.bench_function("iceoryx2_publish_and_receive_state", |b| {
+        b.iter(|| {
+            k += 1;
+            sample.seq = k;
+            let loan = state_publisher.loan_uninit().expect("loan");
+            loan.write_payload(sample).send().expect("send");
+            black_box(states.receive().unwrap().map(|s| s.seq))
+        })
+    });
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);
