@@ -469,8 +469,8 @@ mod tests {
             cause: 0,
             wake_ns: 20_000 + (seq * 7919) % 50_000,
             compute_ns: 5_000 + seq % 3_000,
-            sense_to_act_ns: (seq % 10 != 0).then_some(3_000 + seq % 1_000),
-            missed: u64::from(seq % 50 == 0),
+            sense_to_act_ns: (!seq.is_multiple_of(10)).then_some(3_000 + seq % 1_000),
+            missed: u64::from(seq.is_multiple_of(50)),
         }
     }
 

@@ -9,7 +9,6 @@ use std::hint::black_box;
 use criterion::{criterion_group, criterion_main, Criterion};
 use daemon::control_loop::Sink;
 use daemon::ipc::{publisher, publishing, RING_CAPACITY};
-use iceoryx2::prelude::*;
 use ipc_types::services::{node, subscribe};
 use ipc_types::{ServiceNames, StateSample};
 
@@ -28,7 +27,7 @@ fn bench(c: &mut Criterion) {
         b.iter(|| {
             sample.seq += 1;
             sink.state(black_box(&sample));
-            if sample.seq % (RING_CAPACITY as u64 / 2) == 0 {
+            if sample.seq.is_multiple_of(RING_CAPACITY as u64 / 2) {
                 publishers.pump(|_| {});
             }
         })
@@ -47,7 +46,7 @@ fn bench(c: &mut Criterion) {
             sample.seq = k;
             let loan = state_publisher.loan_uninit().expect("loan");
             loan.write_payload(black_box(sample)).send().expect("send");
-            if k % 32 == 0 {
+            if k.is_multiple_of(32) {
                 while states.receive().unwrap().is_some() {}
             }
         })

@@ -186,7 +186,7 @@ fn the_cycle_allocates_nothing_and_logs_nothing() {
         // Wake-up latencies spread over many buckets, and a skipped deadline now and then,
         // for the per-period timing the state samples carry.
         let latency_ns = (k * 7919) % 200_000;
-        let missed = u64::from(k % 97 == 0);
+        let missed = u64::from(k.is_multiple_of(97));
         wake_histogram[ipc_types::histogram_bucket(latency_ns)] += 1;
         missed_total += missed;
         let tick = Tick {
@@ -216,7 +216,10 @@ fn the_cycle_allocates_nothing_and_logs_nothing() {
                 "period {}",
                 s.seq
             );
-            assert_eq!(u64::from(s.missed_periods), u64::from(s.seq % 97 == 0));
+            assert_eq!(
+                u64::from(s.missed_periods),
+                u64::from(s.seq.is_multiple_of(97))
+            );
             // The fake clock stands still within a cycle; sensor frames arrive in every one.
             assert_eq!(s.compute_ns, 0);
             assert_eq!(s.sense_to_act_ns, 0);
