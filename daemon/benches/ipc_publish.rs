@@ -5,6 +5,7 @@
 //! `cargo bench -p daemon --bench ipc_publish`
 
 use std::hint::black_box;
+use std::time::{Duration, Instant};
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use daemon::control_loop::Sink;
@@ -16,20 +17,29 @@ fn bench(c: &mut Criterion) {
     let pid = std::process::id();
     let monitor = node("bench-publish-monitor").unwrap();
 
-    // The ring push, the only publishing cost the control cycle pays. The ring is emptied
-    // (into iceoryx2) before it fills, once per RING_CAPACITY / 2 pushes.
+    // The ring push, the only publishing cost the control cycle pays. Only the pushes are
+    // timed; the ring is emptied (into iceoryx2) between batches, untimed.
     let names = ServiceNames::new(&format!("bench-ring-{pid}")).unwrap();
     let daemon = node("bench-publish-daemon").unwrap();
     let (mut sink, mut publishers) = publishing(&daemon, &names).unwrap();
     let _states = subscribe::<StateSample>(&monitor, &names).unwrap();
     let mut sample = StateSample::default();
     c.bench_function("ring_push_state", |b| {
-        b.iter(|| {
-            sample.seq += 1;
-            sink.state(black_box(&sample));
-            if sample.seq.is_multiple_of(RING_CAPACITY as u64 / 2) {
+        b.iter_custom(|iters| {
+            let mut timed = Duration::ZERO;
+            let mut left = iters;
+            while left > 0 {
+                let batch = left.min(RING_CAPACITY as u64 / 2);
+                let start = Instant::now();
+                for _ in 0..batch {
+                    sample.seq += 1;
+                    sink.state(black_box(&sample));
+                }
+                timed += start.elapsed();
                 publishers.pump(|_| {});
+                left -= batch;
             }
+            timed
         })
     });
     assert_eq!(sink.lost, 0, "the ring overflowed: the figure is wrong");

@@ -444,3 +444,60 @@ fn child_unprivileged() {
     assert_eq!(current_fifo_priority(), None);
     println!("{CHILD_PASSED}");
 }
+
+// ---- PM QoS and the control CPU -------------------------------------------------------------
+
+#[test]
+fn a_pm_qos_request_writes_the_bound_and_names_a_missing_device() {
+    use daemon::rt::PmQosRequest;
+    let path = std::env::temp_dir().join(format!("pm-qos-{}", std::process::id()));
+    std::fs::write(&path, b"").unwrap();
+    let request = PmQosRequest::hold(&path, 7).expect("a writable file");
+    assert_eq!(request.latency_us, 7);
+    // The device reads a native-endian u32.
+    assert_eq!(std::fs::read(&path).unwrap(), 7u32.to_ne_bytes());
+    drop(request);
+    std::fs::remove_file(&path).unwrap();
+    let missing = std::path::Path::new("/nonexistent/cpu_dma_latency");
+    let err = PmQosRequest::hold(missing, 0).unwrap_err();
+    assert!(
+        matches!(
+            err,
+            RtError::Os {
+                part: RtPart::PmQos,
+                ..
+            }
+        ),
+        "{err:?}"
+    );
+    assert!(
+        err.to_string().contains("/nonexistent/cpu_dma_latency"),
+        "{err}"
+    );
+}
+
+#[test]
+fn leaving_the_control_cpu_moves_this_thread_and_its_children_off_it() {
+    use daemon::rt::leave_cpu;
+    std::thread::spawn(|| {
+        let allowed = current_affinity().unwrap();
+        let cpu = *allowed.last().unwrap();
+        match leave_cpu(cpu).unwrap() {
+            // One CPU only: nothing to move to, and nothing is changed.
+            None => assert_eq!(allowed.len(), 1),
+            Some(others) => {
+                assert!(!others.contains(&cpu));
+                assert_eq!(current_affinity().unwrap(), others);
+                let child = std::thread::spawn(|| current_affinity().unwrap())
+                    .join()
+                    .unwrap();
+                assert_eq!(
+                    child, others,
+                    "a thread spawned afterwards inherits the mask"
+                );
+            }
+        }
+    })
+    .join()
+    .unwrap();
+}

@@ -240,3 +240,32 @@ fn can0_runs_at_1_mbit_with_bus_off_restart_and_a_long_queue() {
     let qlen: u32 = one(&link, "Link", "TransmitQueueLength").parse().unwrap();
     assert!(qlen > 10, "the kernel's default of 10 frames gives ENOBUFS");
 }
+
+#[test]
+fn the_udev_rule_gives_the_service_group_the_pm_qos_device() {
+    let rule = read("deploy/udev/60-balanced-cpu-dma-latency.rules");
+    let line = rule
+        .lines()
+        .find(|l| !l.trim_start().starts_with('#') && !l.trim().is_empty())
+        .expect("a rule");
+    assert!(line.contains(r#"KERNEL=="cpu_dma_latency""#), "{line}");
+    assert!(line.contains(r#"MODE="0660""#), "{line}");
+    let e = entries(&read("deploy/systemd/balanced.service"));
+    let group = one(&e, "Service", "Group");
+    assert!(
+        line.contains(&format!("GROUP=\"{group}\"")),
+        "{line} vs Group={group}"
+    );
+    let sysusers = read("deploy/systemd/balanced.sysusers.conf");
+    assert!(
+        sysusers
+            .lines()
+            .any(|l| l.split_whitespace().nth(1) == Some(group)),
+        "sysusers creates no {group}"
+    );
+    // The robot configuration asks for the request the rule makes possible.
+    let cfg =
+        daemon::config::DaemonConfig::load(&repo_file("deploy/config/balanced.toml")).unwrap();
+    assert_eq!(cfg.rt.cpu_dma_latency_us, Some(0));
+    assert!(cfg.rt.exclusive_cpu);
+}
