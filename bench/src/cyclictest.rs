@@ -14,6 +14,9 @@ pub struct CyclictestRun {
     pub cpu: usize,
     pub interval_us: u64,
     pub duration: Duration,
+    /// The PM QoS bound on idle-exit latency, µs, cyclictest holds on /dev/cpu_dma_latency
+    /// while it runs (`--latency`); `None` holds none (`--laptop`).
+    pub pm_qos_us: Option<u32>,
 }
 
 #[derive(Debug, Error)]
@@ -56,6 +59,10 @@ impl CyclictestRun {
             self.interval_us.to_string(),
             "-D".into(),
             format!("{}s", self.duration.as_secs().max(1)),
+            match self.pm_qos_us {
+                Some(us) => format!("--latency={us}"),
+                None => "--laptop".into(),
+            },
         ]
         .into()
     }
@@ -143,8 +150,17 @@ mod tests {
             cpu: 1,
             interval_us: 1000,
             duration: Duration::from_secs(60),
+            pm_qos_us: Some(0),
         };
         let args = run.args().join(" ");
-        assert_eq!(args, "-m -q -v -N -t 1 -p 80 -a 1 -i 1000 -D 60s");
+        assert_eq!(
+            args,
+            "-m -q -v -N -t 1 -p 80 -a 1 -i 1000 -D 60s --latency=0"
+        );
+        let without = CyclictestRun {
+            pm_qos_us: None,
+            ..run
+        };
+        assert!(without.args().join(" ").ends_with("-D 60s --laptop"));
     }
 }

@@ -50,6 +50,10 @@ struct Cli {
     /// The cyclictest executable.
     #[arg(long, default_value = "cyclictest")]
     cyclictest: PathBuf,
+    /// PM QoS bound on CPU idle-exit latency, µs, that both cyclictest and the daemon hold on
+    /// /dev/cpu_dma_latency while they run (cyclictest's default is 0), or `off` for neither.
+    #[arg(long, default_value = "0", value_parser = parse_pm_qos)]
+    pm_qos_us: PmQos,
     /// Extra `[rt]` lines for the daemon's configuration, e.g. `cpu_dma_latency_us = 0`.
     #[arg(long = "daemon-rt", value_name = "LINE")]
     daemon_rt: Vec<String>,
@@ -63,6 +67,18 @@ struct Cli {
     /// Keep the scratch directory (configs, logs, the logger's MCAP) here instead of deleting it.
     #[arg(long)]
     keep: Option<PathBuf>,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct PmQos(Option<u32>);
+
+fn parse_pm_qos(text: &str) -> Result<PmQos, String> {
+    if text == "off" {
+        return Ok(PmQos(None));
+    }
+    text.parse()
+        .map(|us| PmQos(Some(us)))
+        .map_err(|_| format!("{text:?} is neither a number of µs nor `off`"))
 }
 
 /// A child whose stderr goes to a log file; killed on drop.
@@ -221,6 +237,9 @@ fn daemon_run(ctx: &Context_, label: &str, clients: usize) -> Result<DaemonRun> 
         .context("copying robot.toml")?;
     let quoted = format!("\"{prefix}\"");
     let mut rt_extra = String::new();
+    if let Some(us) = cli.pm_qos_us.0 {
+        writeln!(rt_extra, "cpu_dma_latency_us = {us}")?;
+    }
     for line in &cli.daemon_rt {
         writeln!(rt_extra, "{line}")?;
     }
@@ -442,6 +461,7 @@ fn measure(ctx: &Context_) -> Result<()> {
         cpu: cli.cpu,
         interval_us: period_ns / 1000,
         duration: Duration::from_secs(cli.seconds),
+        pm_qos_us: cli.pm_qos_us.0,
     };
     let mut floor = Distribution::default();
     let mut pm_qos = None;
@@ -516,15 +536,28 @@ fn measure(ctx: &Context_) -> Result<()> {
     let mut out = String::new();
     writeln!(
         out,
-        "{} s x {} round(s) each, 1/{} s period, SCHED_FIFO {} on CPU {}{}",
+        "{} s x {} round(s) each, 1/{} s period, SCHED_FIFO {} on CPU {}; PM QoS {}{}; simulator {}; daemon [rt] extra: {}",
         cli.seconds,
         cli.rounds,
         cli.rate_hz,
         cli.priority,
         cli.cpu,
+        cli.pm_qos_us
+            .0
+            .map_or("off".to_string(), |us| format!("{us} µs")),
         pm_qos
             .as_deref()
-            .map_or(String::new(), |q| format!(" (cyclictest: {q})"))
+            .map_or(String::new(), |q| format!(" (cyclictest: {q})")),
+        if cli.sim_anywhere {
+            "on any CPU".to_string()
+        } else {
+            format!("off CPU {}", cli.cpu)
+        },
+        if cli.daemon_rt.is_empty() {
+            "none".to_string()
+        } else {
+            cli.daemon_rt.join("; ")
+        },
     )?;
     writeln!(out)?;
     writeln!(
