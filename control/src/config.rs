@@ -63,6 +63,34 @@ pub enum Switching {
     Tanh,
 }
 
+/// The sliding surface of the pitch–translation channel.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Surface {
+    /// σ = (ẋ − v_c) + λ3(θ̇ + λ2θ) of (31), as in the paper.
+    #[default]
+    Paper,
+    /// σ = (ẋ − v_c) + λ3(θ̇ + λ2(θ − θ*)), θ* the pitch that holds the commanded speed against
+    /// the estimated disturbances (docs/compensated-surface.md).
+    Compensated,
+}
+
+impl Surface {
+    pub fn name(self) -> &'static str {
+        match self {
+            Surface::Paper => "paper",
+            Surface::Compensated => "compensated",
+        }
+    }
+}
+
+/// Default bound on |θ*| of the compensated surface, rad (docs/compensated-surface.md §5).
+pub const THETA_STAR_MAX_RAD: f64 = 0.25;
+
+fn default_theta_star_max() -> f64 {
+    THETA_STAR_MAX_RAD
+}
+
 /// Gains of the velocity law (17), the observer (23) and the sliding-mode laws (33), (39).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -93,6 +121,12 @@ pub struct Gains {
     /// Cut-off of the first-order low-pass on the backward difference v̇_c, Hz; absent = none.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub vc_dot_cutoff_hz: Option<f64>,
+    /// Sliding surface: `paper` (31) or `compensated`; absent = `paper`.
+    #[serde(default)]
+    pub surface: Surface,
+    /// Bound on |θ*| of the compensated surface, rad (ignored by `paper`).
+    #[serde(default = "default_theta_star_max")]
+    pub theta_star_max_rad: f64,
 }
 
 impl Gains {
@@ -108,6 +142,7 @@ impl Gains {
             ("k3", self.k3),
             ("k4", self.k4),
             ("boundary_layer", self.boundary_layer),
+            ("theta_star_max_rad", self.theta_star_max_rad),
         ];
         for (name, value) in scalars {
             positive(section, name, value)?;
@@ -235,6 +270,17 @@ impl ControlConfig {
         positive("", "rate_hz", file.rate_hz)?;
         file.controller.validate("controller")?;
         file.limits.validate("limits")?;
+        // A lean the controller aims for must stay inside what counts as upright.
+        if file.controller.theta_star_max_rad >= file.limits.tilt_rad {
+            return Err(invalid(
+                "controller",
+                "theta_star_max_rad",
+                format!(
+                    "must be below limits.tilt_rad = {} (got {})",
+                    file.limits.tilt_rad, file.controller.theta_star_max_rad
+                ),
+            ));
+        }
         Ok(Self {
             robot,
             rate_hz: file.rate_hz,

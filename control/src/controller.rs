@@ -1,11 +1,16 @@
 //! One control period of the paper's scheme: pose errors (7) → velocity law (17) → observer (23)
-//! → sliding-mode torques (33), (39) → torque split and limits. Allocation-free.
+//! → sliding-mode torques (33), (39) → torque split and limits. Allocation-free. The pitch
+//! channel slides on the paper's surface (31) or on the compensated surface of
+//! docs/compensated-surface.md.
 
-use crate::config::{ControlConfig, Gains, Limits};
+use crate::compensated::equilibrium_pitch;
+use crate::config::{ControlConfig, Gains, Limits, Surface};
 use crate::kinematics::{pose_error, velocity_law, Pose, PoseError, RefSample, VelocityCommand};
 use crate::model::{Model, Torques};
 use crate::observer::{Estimate, Observer};
-use crate::smc::{c_delta, c_theta, chi, s_yaw, sigma, switch, WheelTorques};
+use crate::smc::{
+    c_delta, c_theta, chi, chi_compensated, s_yaw, sigma, sigma_compensated, switch, WheelTorques,
+};
 
 /// What the controller measures each period.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -36,8 +41,12 @@ pub struct ControlOutput {
     pub command: VelocityCommand,
     /// v̇_c, backward difference (filtered when configured).
     pub vc_dot: f64,
-    /// σ of (31).
+    /// σ of (31), or of the compensated surface.
     pub sigma: f64,
+    /// θ* of the compensated surface (0 with the paper's).
+    pub theta_star: f64,
+    /// The feed-forward θ̇* in χ (0 with the paper's surface).
+    pub theta_star_dot: f64,
     /// s of (37).
     pub s: f64,
     /// Cθ and Cδ as (33) and (39) ask, before the limits.
@@ -151,8 +160,48 @@ impl Controller {
         let dyn_ = self.model.dynamics(m.theta, m.theta_dot);
         let estimate = self.observer.estimate(x2);
 
-        let sigma = sigma(m.v, command.v_c, m.theta, m.theta_dot, g.lambda2, g.lambda3);
-        let chi = chi(&dyn_, vc_dot, m.theta_dot, g.lambda2, g.lambda3);
+        let (sigma, chi, theta_star, theta_star_dot) = match g.surface {
+            Surface::Paper => (
+                sigma(m.v, command.v_c, m.theta, m.theta_dot, g.lambda2, g.lambda3),
+                chi(&dyn_, vc_dot, m.theta_dot, g.lambda2, g.lambda3),
+                0.0,
+                0.0,
+            ),
+            Surface::Compensated => {
+                // θ* from D̂ alone (a = 0, not v̇_c): it then depends on no state the controller
+                // feeds back, and a jump of the reference does not move it (docs §3).
+                let eq = equilibrium_pitch(
+                    &self.model,
+                    estimate.d_hat[0],
+                    estimate.d_hat[1],
+                    0.0,
+                    g.theta_star_max_rad,
+                );
+                // θ̇* from the observer's own estimate of Ḋ: no differentiation (docs §4).
+                let theta_star_dot = eq.rate(estimate.d_dot_hat[0], estimate.d_dot_hat[1], 0.0);
+                (
+                    sigma_compensated(
+                        m.v,
+                        command.v_c,
+                        m.theta,
+                        m.theta_dot,
+                        eq.theta_star,
+                        g.lambda2,
+                        g.lambda3,
+                    ),
+                    chi_compensated(
+                        &dyn_,
+                        vc_dot,
+                        m.theta_dot,
+                        theta_star_dot,
+                        g.lambda2,
+                        g.lambda3,
+                    ),
+                    eq.theta_star,
+                    theta_star_dot,
+                )
+            }
+        };
         let sw_sigma = switch(g.switching, sigma, g.boundary_layer);
         let c_th = c_theta(&dyn_, sigma, sw_sigma, chi, estimate.d_hat, g);
 
@@ -178,6 +227,8 @@ impl Controller {
             command,
             vc_dot,
             sigma,
+            theta_star,
+            theta_star_dot,
             s,
             demanded: Torques {
                 c_theta: c_th,

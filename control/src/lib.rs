@@ -5,6 +5,7 @@
 //!
 //! No I/O and no allocation happen in [`Controller::step`]; binaries own clocks, buses and threads.
 
+pub mod compensated;
 pub mod config;
 pub mod controller;
 pub mod gaincheck;
@@ -19,7 +20,7 @@ pub mod smc;
 #[cfg(test)]
 mod paper_tests;
 
-pub use config::{ConfigError, ControlConfig, Gains, Limits, Switching};
+pub use config::{ConfigError, ControlConfig, Gains, Limits, Surface, Switching};
 pub use controller::{ControlOutput, Controller, Measurement};
 pub use kinematics::{Pose, PoseError, RefSample};
 pub use model::{Model, PlantState, Torques};

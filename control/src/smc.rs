@@ -1,4 +1,5 @@
-//! Sliding surfaces (29)–(31), (37) and the sliding-mode torques (33), (39).
+//! Sliding surfaces (29)–(31), (37) and the sliding-mode torques (33), (39); the compensated
+//! surface of docs/compensated-surface.md.
 
 use crate::config::{Gains, Switching};
 use crate::model::Dynamics;
@@ -29,6 +30,33 @@ pub fn sigma(v: f64, v_c: f64, theta: f64, theta_dot: f64, lambda2: f64, lambda3
 /// with which (34) does not follow from (32)).
 pub fn chi(dyn_: &Dynamics, vc_dot: f64, theta_dot: f64, lambda2: f64, lambda3: f64) -> f64 {
     -dyn_.f1 - lambda3 * dyn_.f2 + vc_dot - lambda2 * lambda3 * theta_dot
+}
+
+/// σ of the compensated surface (docs/compensated-surface.md (E7)):
+/// (ẋ − v_c) + λ3(θ̇ + λ2(θ − θ*)).
+pub fn sigma_compensated(
+    v: f64,
+    v_c: f64,
+    theta: f64,
+    theta_dot: f64,
+    theta_star: f64,
+    lambda2: f64,
+    lambda3: f64,
+) -> f64 {
+    (v - v_c) + lambda3 * (theta_dot + lambda2 * (theta - theta_star))
+}
+
+/// χ of the compensated surface (docs/compensated-surface.md (E9)): χ of (33) + λ2λ3·θ̇*,
+/// with θ̇* the feed-forward of dθ*/dt (0 to leave it out).
+pub fn chi_compensated(
+    dyn_: &Dynamics,
+    vc_dot: f64,
+    theta_dot: f64,
+    theta_star_dot: f64,
+    lambda2: f64,
+    lambda3: f64,
+) -> f64 {
+    chi(dyn_, vc_dot, theta_dot, lambda2, lambda3) + lambda2 * lambda3 * theta_star_dot
 }
 
 /// χ as the paper prints it, kept to show that it breaks (34).

@@ -8,7 +8,7 @@ use std::time::Instant;
 
 use clap::{Parser, Subcommand};
 use control::sim::Disturbance;
-use control::{gaincheck, ControlConfig, Model};
+use control::{gaincheck, ControlConfig, Model, Surface};
 use drivers::BusSpec;
 use plant_sim::offline::{load_profile, write_outputs, Case, OfflineError, OfflineRun};
 use plant_sim::realtime::{Faults, Scenario, Silence};
@@ -27,6 +27,23 @@ enum DisturbanceArg {
     Paper,
     /// No disturbance.
     None,
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum SurfaceArg {
+    /// σ = (ẋ − v_c) + λ3(θ̇ + λ2θ) of the paper's (31).
+    Paper,
+    /// σ = (ẋ − v_c) + λ3(θ̇ + λ2(θ − θ*)), θ* from the estimated disturbances.
+    Compensated,
+}
+
+impl From<SurfaceArg> for Surface {
+    fn from(arg: SurfaceArg) -> Self {
+        match arg {
+            SurfaceArg::Paper => Surface::Paper,
+            SurfaceArg::Compensated => Surface::Compensated,
+        }
+    }
 }
 
 #[derive(Subcommand)]
@@ -69,6 +86,9 @@ enum Command {
         /// Disturbance acting on the plant.
         #[arg(long, value_enum, default_value = "paper")]
         disturbance: DisturbanceArg,
+        /// Sliding surface, overriding the configuration's controller.surface.
+        #[arg(long, value_enum)]
+        surface: Option<SurfaceArg>,
         /// CSV velocity profile (`t,v,omega`) replacing the case's (v_r, ω_r); the case's q_r0 stays.
         #[arg(long)]
         profile: Option<PathBuf>,
@@ -156,6 +176,7 @@ fn main() -> ExitCode {
             duration,
             rate,
             disturbance,
+            surface,
             profile,
             skip_gain_check,
             no_figures,
@@ -169,6 +190,9 @@ fn main() -> ExitCode {
                 };
                 if let Some(rate) = rate {
                     cfg.rate_hz = positive("rate", rate)?;
+                }
+                if let Some(surface) = surface {
+                    cfg.gains.surface = surface.into();
                 }
                 Ok(OfflineRun {
                     case,
@@ -222,13 +246,15 @@ fn main() -> ExitCode {
                 Ok(figures) => {
                     let m = &outcome.metrics;
                     println!(
-                        "case {}: fell={} max|theta|={:.4} rad, RMS last 10 s: x_e={:.4} m y_e={:.4} m delta_e={:.4} rad",
+                        "case {} ({} surface): fell={} max|theta|={:.4} rad, RMS last 10 s: x_e={:.4} m y_e={:.4} m delta_e={:.4} rad, chattering {:.4} N.m",
                         case.name(),
+                        outcome.surface.name(),
                         m.fell,
                         m.max_abs_theta,
                         m.x_e_rms_last10,
                         m.y_e_rms_last10,
-                        m.delta_e_rms_last10
+                        m.delta_e_rms_last10,
+                        m.chattering_index
                     );
                     println!(
                         "wrote {}/trace.csv, metrics.json and {} figures in {:.1} ms (simulation {:.1} ms)",

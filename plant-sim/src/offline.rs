@@ -7,7 +7,8 @@ use std::path::{Path, PathBuf};
 
 use control::reference::ProfileError;
 use control::sim::{Disturbance, Metrics, TraceRow};
-use control::{ConfigError, ControlConfig, Profile, Reference, VelocityTable};
+use control::{ConfigError, ControlConfig, Profile, Reference, Surface, VelocityTable};
+use serde::Serialize;
 use thiserror::Error;
 
 /// The paper's two reference cases (§IV).
@@ -94,8 +95,18 @@ pub enum OfflineError {
 /// A finished run.
 #[derive(Debug)]
 pub struct Outcome {
+    /// The sliding surface that ran.
+    pub surface: Surface,
     pub rows: Vec<TraceRow>,
     pub metrics: Metrics,
+}
+
+/// The contents of `metrics.json`: the run's metrics and the surface that produced them.
+#[derive(Serialize)]
+struct MetricsFile<'a> {
+    surface: Surface,
+    #[serde(flatten)]
+    metrics: &'a Metrics,
 }
 
 impl OfflineRun {
@@ -107,7 +118,11 @@ impl OfflineRun {
             self.disturbance,
             self.duration_s,
         );
-        Outcome { rows, metrics }
+        Outcome {
+            surface: self.config.gains.surface,
+            rows,
+            metrics,
+        }
     }
 }
 
@@ -148,11 +163,14 @@ pub fn write_outputs(outcome: &Outcome, dir: &Path) -> Result<(), OfflineError> 
     })?;
 
     let metrics = dir.join("metrics.json");
-    let text =
-        serde_json::to_string_pretty(&outcome.metrics).map_err(|source| OfflineError::Json {
-            path: metrics.clone(),
-            source,
-        })?;
+    let file = MetricsFile {
+        surface: outcome.surface,
+        metrics: &outcome.metrics,
+    };
+    let text = serde_json::to_string_pretty(&file).map_err(|source| OfflineError::Json {
+        path: metrics.clone(),
+        source,
+    })?;
     std::fs::write(&metrics, text + "\n").map_err(|source| OfflineError::Io {
         path: metrics.clone(),
         source,
