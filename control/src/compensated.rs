@@ -97,9 +97,3 @@ pub fn equilibrium_pitch(model: &Model, d1: f64, d2: f64, a: f64, bound: f64) ->
         saturated: false,
     }
 }
-
-/// The torque that holds the equilibrium θ*: Cθ* = −(f2(θ*, 0) + d2)/g21(θ*), from θ̈ = 0.
-pub fn holding_torque(model: &Model, theta_star: f64, d2: f64) -> f64 {
-    let dyn_ = model.dynamics(theta_star, 0.0);
-    -(dyn_.f2 + d2) / dyn_.g21
-}

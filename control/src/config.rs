@@ -342,6 +342,58 @@ mod tests {
         assert_eq!(cfg.gains.l2, [10.0, 5.0, 15.0]);
         assert_eq!(cfg.robot.mp, 4.0);
         assert_eq!(cfg.gains.switching, Switching::Sign);
+        assert_eq!(cfg.gains.surface, Surface::Paper);
+        assert_eq!(cfg.gains.theta_star_max_rad, THETA_STAR_MAX_RAD);
+    }
+
+    #[test]
+    fn surface_defaults_to_the_papers_and_a_bad_value_is_named() {
+        let line = "surface = \"paper\"";
+        assert!(PAPER_TOML.contains(line));
+        let cfg = parse(&PAPER_TOML.replace(line, ""), ROBOT_TOML).unwrap();
+        assert_eq!(cfg.gains.surface, Surface::Paper);
+        let text = PAPER_TOML.replace(line, "surface = \"compensated\"");
+        let cfg = parse(&text, ROBOT_TOML).unwrap();
+        assert_eq!(cfg.gains.surface, Surface::Compensated);
+
+        for bad in [
+            "surface = \"compensating\"",
+            "surface = 1",
+            "surface = \"Paper\"",
+        ] {
+            let msg = message(parse(&PAPER_TOML.replace(line, bad), ROBOT_TOML));
+            assert!(msg.contains("surface"), "{bad}: {msg}");
+        }
+        let msg = message(parse(
+            &PAPER_TOML.replace(line, "surface = \"compensating\""),
+            ROBOT_TOML,
+        ));
+        assert!(
+            msg.contains("compensating") && msg.contains("expected `paper` or `compensated`"),
+            "{msg}"
+        );
+    }
+
+    #[test]
+    fn theta_star_bound_is_positive_and_inside_the_tilt_limit() {
+        let with = |value: &str| {
+            PAPER_TOML.replace(
+                "surface = \"paper\"",
+                &format!("surface = \"compensated\"\ntheta_star_max_rad = {value}"),
+            )
+        };
+        let cfg = parse(&with("0.1"), ROBOT_TOML).unwrap();
+        assert_eq!(cfg.gains.theta_star_max_rad, 0.1);
+        let msg = message(parse(&with("-0.1"), ROBOT_TOML));
+        assert!(
+            msg.starts_with("controller.theta_star_max_rad must be > 0"),
+            "{msg}"
+        );
+        let msg = message(parse(&with("1.2"), ROBOT_TOML));
+        assert!(
+            msg.starts_with("controller.theta_star_max_rad must be below limits.tilt_rad = 1.2"),
+            "{msg}"
+        );
     }
 
     #[test]

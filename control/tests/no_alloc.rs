@@ -1,7 +1,7 @@
 //! The control step allocates nothing: a counting global allocator watches this thread.
 
 use control::config::paper_defaults;
-use control::{Controller, Measurement, Pose, Reference};
+use control::{Controller, Measurement, Pose, Reference, Surface};
 
 #[global_allocator]
 static ALLOC: alloc_count::Counting = alloc_count::Counting;
@@ -19,7 +19,14 @@ fn the_counter_sees_an_allocation() {
 
 #[test]
 fn controller_step_and_reference_advance_allocate_nothing() {
-    let cfg = paper_defaults();
+    for surface in [Surface::Paper, Surface::Compensated] {
+        steps_allocate_nothing(surface);
+    }
+}
+
+fn steps_allocate_nothing(surface: Surface) {
+    let mut cfg = paper_defaults();
+    cfg.gains.surface = surface;
     let mut controller = Controller::from_config(&cfg);
     let mut reference = Reference::paper_circle();
     let mut m = Measurement {
@@ -29,6 +36,7 @@ fn controller_step_and_reference_advance_allocate_nothing() {
         theta_dot: -0.1,
         omega: 0.05,
     };
+    let mut theta_star_moved = false;
     let n = allocations_during(|| {
         for k in 0..10_000 {
             let r = reference.sample();
@@ -36,8 +44,11 @@ fn controller_step_and_reference_advance_allocate_nothing() {
             m.theta = 0.02 * (k as f64 * 1e-3).sin();
             m.v += 1e-4 * out.applied.c_theta;
             reference.advance(cfg.period());
+            theta_star_moved |= out.theta_star != 0.0;
             std::hint::black_box(out);
         }
     });
-    assert_eq!(n, 0, "the control step allocated {n} times");
+    assert_eq!(n, 0, "the {surface:?} control step allocated {n} times");
+    // The compensated steps did compute θ* (the measurements read as a disturbance).
+    assert_eq!(theta_star_moved, surface == Surface::Compensated);
 }

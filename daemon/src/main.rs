@@ -4,7 +4,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
-use control::{gaincheck, Model};
+use control::{gaincheck, Model, Surface};
 use daemon::config::{BusLoad, DaemonConfig};
 use daemon::demo::DemoCase;
 use drivers::BusSpec;
@@ -65,6 +65,15 @@ fn check_config(file: &Path) -> ExitCode {
     let control = &cfg.control;
     let report = gaincheck::check(&Model::new(control.robot), &control.gains, control.period());
     println!("{}: control rate {} Hz", file.display(), control.rate_hz);
+    match control.gains.surface {
+        Surface::Paper => println!("sliding surface: paper"),
+        // The zero dynamics on the compensated surface are the paper's (docs/compensated-surface.md
+        // §6), so the report below holds for it unchanged.
+        Surface::Compensated => println!(
+            "sliding surface: compensated, |theta*| <= {} rad",
+            control.gains.theta_star_max_rad
+        ),
+    }
     print!("{report}");
     let load = cfg.bus_load();
     println!(

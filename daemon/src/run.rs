@@ -214,7 +214,13 @@ pub fn run(cfg: DaemonConfig, bus_override: Option<BusSpec>) -> Result<()> {
             publishers.lost
         })
         .context("spawning the publisher thread")?;
-    tracing::info!(bus = %spec, rate_hz = control.rate_hz, prefix = names.prefix(), "balanced running");
+    tracing::info!(
+        bus = %spec,
+        rate_hz = control.rate_hz,
+        surface = control.gains.surface.name(),
+        prefix = names.prefix(),
+        "balanced running"
+    );
     let _ = sd_notify::notify(&[NotifyState::Ready]);
 
     let stats_every = Duration::from_secs_f64(cfg.ipc.stats_interval_ms * 1e-3);

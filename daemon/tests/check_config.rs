@@ -17,14 +17,22 @@ fn check(file: &Path) -> Output {
 
 /// A copy of deploy/config/paper.toml with one substitution, next to a copy of robot.toml.
 fn variant(name: &str, from: &str, to: &str) -> PathBuf {
+    variant_all(name, &[(from, to)])
+}
+
+/// A copy of deploy/config/paper.toml with these substitutions, next to a copy of robot.toml.
+fn variant_all(name: &str, substitutions: &[(&str, &str)]) -> PathBuf {
     let dir = std::env::temp_dir().join(format!(
         "balanced-check-config-{}-{name}",
         std::process::id()
     ));
     std::fs::create_dir_all(&dir).unwrap();
-    let config = std::fs::read_to_string(repo().join("deploy/config/paper.toml")).unwrap();
-    assert!(config.contains(from), "{from} not in paper.toml");
-    std::fs::write(dir.join("paper.toml"), config.replace(from, to)).unwrap();
+    let mut config = std::fs::read_to_string(repo().join("deploy/config/paper.toml")).unwrap();
+    for (from, to) in substitutions {
+        assert!(config.contains(from), "{from} not in paper.toml");
+        config = config.replace(from, to);
+    }
+    std::fs::write(dir.join("paper.toml"), config).unwrap();
     std::fs::copy(
         repo().join("deploy/config/robot.toml"),
         dir.join("robot.toml"),
@@ -45,6 +53,52 @@ fn the_shipped_configuration_is_stable() {
     assert!(stdout.contains("lambda3_crit = 0.17"), "{stdout}");
     assert!(stdout.contains("zero dynamics"), "{stdout}");
     assert_eq!(stdout.matches("observer channel").count(), 3, "{stdout}");
+}
+
+#[test]
+fn the_compensated_surface_is_accepted_and_a_bad_surface_is_named() {
+    let out = check(&repo().join("deploy/config/paper.toml"));
+    assert!(text(&out.stdout).contains("sliding surface: paper"));
+    let out = check(&variant(
+        "surface",
+        "surface = \"paper\"",
+        "surface = \"compensated\"\ntheta_star_max_rad = 0.2",
+    ));
+    let stdout = text(&out.stdout);
+    assert_eq!(out.status.code(), Some(0), "{stdout}{}", text(&out.stderr));
+    assert!(
+        stdout.contains("sliding surface: compensated, |theta*| <= 0.2 rad")
+            && stdout.contains("gain check: stable"),
+        "{stdout}"
+    );
+    // The gain check's verdict is the same on either surface.
+    let out = check(&variant_all(
+        "surface-lambda3",
+        &[
+            ("lambda3 = 0.85", "lambda3 = 0.1"),
+            ("surface = \"paper\"", "surface = \"compensated\""),
+        ],
+    ));
+    assert_eq!(out.status.code(), Some(2));
+    assert!(text(&out.stderr).contains("controller.lambda3 = 0.1"));
+    for (name, to, needle) in [
+        (
+            "surface-bad",
+            "surface = \"compensating\"",
+            "controller.surface",
+        ),
+        ("surface-type", "surface = true", "controller.surface"),
+        (
+            "surface-bound",
+            "surface = \"compensated\"\ntheta_star_max_rad = 1.5",
+            "controller.theta_star_max_rad",
+        ),
+    ] {
+        let out = check(&variant(name, "surface = \"paper\"", to));
+        let stderr = text(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{name}: {stderr}");
+        assert!(stderr.contains(needle), "{name}: {stderr}");
+    }
 }
 
 #[test]

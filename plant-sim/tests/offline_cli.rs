@@ -44,6 +44,7 @@ fn circle_writes_trace_metrics_and_figures() {
 
     let m = metrics(&dir);
     for key in [
+        "surface",
         "fell",
         "fell_at_s",
         "max_abs_theta",
@@ -61,6 +62,7 @@ fn circle_writes_trace_metrics_and_figures() {
         assert!(m.get(key).is_some(), "metrics.json lacks {key}: {m}");
     }
     assert_eq!(m["fell"], false);
+    assert_eq!(m["surface"], "paper");
     assert!(m["fell_at_s"].is_null());
     assert_eq!(m["d_err_max_last10"].as_array().map(Vec::len), Some(3));
     let theta = m["max_abs_theta"].as_f64().unwrap();
@@ -193,4 +195,52 @@ fn failing_gains_are_refused_unless_bypassed_and_then_fall() {
     let m = metrics(&dir);
     assert_eq!(m["fell"], true);
     assert!(m["fell_at_s"].as_f64().unwrap() < 40.0);
+}
+
+#[test]
+fn surface_flag_overrides_the_configuration_and_is_recorded() {
+    let dir = out_dir("surface");
+    std::fs::create_dir_all(&dir).unwrap();
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/config");
+    let text = std::fs::read_to_string(root.join("paper.toml")).unwrap();
+    assert!(text.contains("surface = \"paper\""));
+    std::fs::write(
+        dir.join("c.toml"),
+        text.replace("surface = \"paper\"", "surface = \"compensated\""),
+    )
+    .unwrap();
+    std::fs::copy(root.join("robot.toml"), dir.join("robot.toml")).unwrap();
+    let config = dir.join("c.toml");
+    let config = config.to_str().unwrap();
+
+    let x_e_rms = |args: &[&str], expected: &str| {
+        let mut all = vec!["--case", "line", "--duration", "25", "--no-figures"];
+        all.extend_from_slice(args);
+        let out = offline(&all, &dir);
+        assert!(
+            out.status.success(),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let stdout = String::from_utf8_lossy(&out.stdout);
+        assert!(
+            stdout.contains(&format!("({expected} surface)")),
+            "{stdout}"
+        );
+        let m = metrics(&dir);
+        assert_eq!(m["surface"], expected, "{args:?}: {m}");
+        m["x_e_rms_last10"].as_f64().unwrap()
+    };
+    let paper = x_e_rms(&[], "paper");
+    let compensated = x_e_rms(&["--surface", "compensated"], "compensated");
+    assert!(compensated < paper / 3.0, "{compensated} vs {paper}");
+    assert_eq!(x_e_rms(&["--config", config], "compensated"), compensated);
+    assert_eq!(
+        x_e_rms(&["--config", config, "--surface", "paper"], "paper"),
+        paper
+    );
+
+    let out = offline(&["--case", "line", "--surface", "flat"], &dir);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("flat"));
 }

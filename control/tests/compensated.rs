@@ -1,0 +1,361 @@
+//! The compensated surface of docs/compensated-surface.md: θ* is the plant's equilibrium pitch,
+//! the modified χ gives the sliding dynamics (E10), constant disturbances leave no x_e residual
+//! where the paper's surface keeps the one (E12) predicts, and the gain check's verdict still
+//! holds.
+
+use control::compensated::{equilibrium_pitch, EquilibriumEquation};
+use control::config::paper_defaults;
+use control::gaincheck::{check, GainFault};
+use control::model::Dynamics;
+use control::sim::{simulate, Disturbance, TraceRow};
+use control::smc::{c_theta, chi_compensated, sigma_compensated, switch};
+use control::{ControlConfig, Model, PlantState, Reference, Surface, Torques};
+use rand::{rngs::StdRng, Rng, SeedableRng};
+
+fn model() -> Model {
+    Model::new(paper_defaults().robot)
+}
+
+/// The torque that makes θ̈ = 0 at (θ, θ̇ = 0) against d2: Cθ = −(f2 + d2)/g21.
+fn holding_torque(dyn_: &Dynamics, d2: f64) -> Torques {
+    Torques {
+        c_theta: -(dyn_.f2 + d2) / dyn_.g21,
+        c_delta: 0.0,
+    }
+}
+
+#[test]
+fn theta_star_is_the_plants_equilibrium_pitch() {
+    let model = model();
+    let mut rng = StdRng::seed_from_u64(3);
+    for _ in 0..500 {
+        let (d1, d2, a) = (
+            rng.random_range(-1.5..1.5),
+            rng.random_range(-3.0..3.0),
+            rng.random_range(-1.0..1.0),
+        );
+        let eq = equilibrium_pitch(&model, d1, d2, a, 1.0);
+        assert!(!eq.saturated, "d = ({d1}, {d2}), a = {a}: {eq:?}");
+        let theta = eq.theta_star;
+        // With the one torque that holds the pitch, the chassis accelerates at exactly a.
+        let dyn_ = model.dynamics(theta, 0.0);
+        let u = holding_torque(&dyn_, d2);
+        let start = PlantState {
+            v: 0.3,
+            theta,
+            ..Default::default()
+        };
+        let rates = model.derivative(&start, u, [d1, d2, 0.0]);
+        assert!(
+            (rates[1] - a).abs() < 1e-9 && rates[3].abs() < 1e-9,
+            "d = ({d1}, {d2}), a = {a}, θ* = {theta}: v̇ = {}, θ̈ = {}",
+            rates[1],
+            rates[3]
+        );
+        // Integrated with that torque held, the plant stays at θ* for 0.2 s (the equilibrium is
+        // unstable, so any error in θ* would grow like e^{6t}).
+        let mut s = start;
+        for k in 0..200 {
+            s = model.rk4_step(&s, k as f64 * 1e-3, 1e-3, u, |_| [d1, d2, 0.0]);
+        }
+        assert!((s.theta - theta).abs() < 1e-9, "θ drifted to {}", s.theta);
+        assert!((s.v - (0.3 + 0.2 * a)).abs() < 1e-9, "v = {}", s.v);
+    }
+}
+
+#[test]
+fn theta_star_sensitivities_match_finite_differences() {
+    let model = model();
+    let mut rng = StdRng::seed_from_u64(5);
+    let eps = 1e-6;
+    for _ in 0..200 {
+        let q = [
+            rng.random_range(-1.0..1.0),
+            rng.random_range(-2.0..2.0),
+            rng.random_range(-1.0..1.0),
+        ];
+        let eq = equilibrium_pitch(&model, q[0], q[1], q[2], 1.0);
+        for i in 0..3 {
+            let (mut up, mut down) = (q, q);
+            up[i] += eps;
+            down[i] -= eps;
+            let numeric = (equilibrium_pitch(&model, up[0], up[1], up[2], 1.0).theta_star
+                - equilibrium_pitch(&model, down[0], down[1], down[2], 1.0).theta_star)
+                / (2.0 * eps);
+            assert!(
+                (eq.sensitivity[i] - numeric).abs() < 1e-7,
+                "∂θ*/∂q{i} = {} analytically, {numeric} numerically",
+                eq.sensitivity[i]
+            );
+        }
+    }
+}
+
+#[test]
+fn theta_star_is_upright_without_disturbance_and_held_at_the_bound_beyond_it() {
+    let model = model();
+    assert_eq!(
+        equilibrium_pitch(&model, 0.0, 0.0, 0.0, 0.25).theta_star,
+        0.0
+    );
+    // A forward push (d1 > 0) is held by leaning backward, a backward pitch push by leaning
+    // forward.
+    assert!(equilibrium_pitch(&model, 0.5, 0.0, 0.0, 0.25).theta_star < 0.0);
+    assert!(equilibrium_pitch(&model, 0.0, -0.5, 0.0, 0.25).theta_star > 0.0);
+    // Within the bound for the paper's disturbance amplitudes, well beyond it for a 5 m/s² push.
+    let eq = equilibrium_pitch(&model, 5.0, 0.0, 0.0, 0.25);
+    assert!(eq.saturated && eq.theta_star == -0.25 && eq.rate(1.0, 1.0, 1.0) == 0.0);
+    // No lean at all holds a pitch push of 100 rad/s² (more than gravity's largest moment): W has
+    // no root, and θ* leans as far as allowed against the push.
+    let w = EquilibriumEquation::new(&model, 0.0, 100.0, 0.0);
+    assert!(w.gamma.abs() > w.alpha.hypot(w.beta));
+    let eq = equilibrium_pitch(&model, 0.0, 100.0, 0.0, 0.25);
+    assert!(eq.saturated && eq.theta_star == -0.25);
+    let eq = equilibrium_pitch(&model, 0.0, -100.0, 0.0, 0.25);
+    assert!(eq.saturated && eq.theta_star == 0.25);
+    let eq = equilibrium_pitch(&model, f64::NAN, 0.0, 0.0, 0.25);
+    assert!(eq.saturated && eq.theta_star == 0.0);
+}
+
+#[test]
+fn w_is_the_equilibrium_bracket_times_r_b_over_2() {
+    // (E3): g21(f1 + d1 − a) − g11(f2 + d2) at θ̇ = 0 equals 2W(θ)/(R·B(θ)).
+    let model = model();
+    let mut rng = StdRng::seed_from_u64(7);
+    for _ in 0..200 {
+        let (theta, d1, d2, a) = (
+            rng.random_range(-1.2..1.2),
+            rng.random_range(-2.0..2.0),
+            rng.random_range(-2.0..2.0),
+            rng.random_range(-2.0..2.0),
+        );
+        let dyn_ = model.dynamics(theta, 0.0);
+        let bracket = dyn_.g21 * (dyn_.f1 + d1 - a) - dyn_.g11 * (dyn_.f2 + d2);
+        let w = EquilibriumEquation::new(&model, d1, d2, a).w(theta);
+        let expected = 2.0 * w / (model.params.r * model.b(theta));
+        assert!(
+            (bracket - expected).abs() < 1e-9 * (1.0 + bracket.abs()),
+            "{bracket} vs {expected}"
+        );
+    }
+}
+
+#[test]
+fn modified_chi_gives_the_sliding_dynamics_e10() {
+    let cfg = paper_defaults();
+    let g = cfg.gains;
+    let model = Model::new(cfg.robot);
+    let mut rng = StdRng::seed_from_u64(13);
+    for _ in 0..1000 {
+        let (v, theta, theta_dot) = (
+            rng.random_range(-1.0..1.0),
+            rng.random_range(-0.8..0.8),
+            rng.random_range(-3.0..3.0),
+        );
+        let (v_c, vc_dot) = (rng.random_range(-1.0..1.0), rng.random_range(-2.0..2.0));
+        let d = [
+            rng.random_range(-1.0..1.0),
+            rng.random_range(-1.0..1.0),
+            0.0,
+        ];
+        let d_hat = [
+            rng.random_range(-1.0..1.0),
+            rng.random_range(-1.0..1.0),
+            0.0,
+        ];
+        // θ* and its true rate, and the feed-forward the controller supplies (0 half the time).
+        let theta_star = rng.random_range(-0.25..0.25);
+        let theta_star_dot = rng.random_range(-1.0..1.0);
+        let theta_star_dot_ff = if rng.random_bool(0.5) {
+            rng.random_range(-1.0..1.0)
+        } else {
+            0.0
+        };
+
+        let dyn_ = model.dynamics(theta, theta_dot);
+        let sig = sigma_compensated(v, v_c, theta, theta_dot, theta_star, g.lambda2, g.lambda3);
+        let chi = chi_compensated(
+            &dyn_,
+            vc_dot,
+            theta_dot,
+            theta_star_dot_ff,
+            g.lambda2,
+            g.lambda3,
+        );
+        let sw = switch(g.switching, sig, g.boundary_layer);
+        let c = c_theta(&dyn_, sig, sw, chi, d_hat, &g);
+        let [v_dot, theta_ddot, _] = dyn_.accelerations(
+            Torques {
+                c_theta: c,
+                c_delta: 0.0,
+            },
+            d,
+        );
+        // σ̇ = v̇ − v̇_c + λ3(θ̈ + λ2(θ̇ − θ̇*)).
+        let sigma_dot =
+            v_dot - vc_dot + g.lambda3 * (theta_ddot + g.lambda2 * (theta_dot - theta_star_dot));
+        // (E10): −k1σ − k2 sw(σ) + d̃1 + λ3d̃2 − λ2λ3(θ̇* − θ̇*_ff).
+        let expected = -g.k1 * sig - g.k2 * sw + (d[0] - d_hat[0]) + g.lambda3 * (d[1] - d_hat[1])
+            - g.lambda2 * g.lambda3 * (theta_star_dot - theta_star_dot_ff);
+        assert!(
+            (sigma_dot - expected).abs() < 1e-9,
+            "residual {}",
+            sigma_dot - expected
+        );
+    }
+}
+
+fn with_surface(surface: Surface) -> ControlConfig {
+    let mut cfg = paper_defaults();
+    cfg.gains.surface = surface;
+    cfg
+}
+
+/// The rows of the last `seconds` of a run.
+fn tail(rows: &[TraceRow], seconds: f64) -> impl Iterator<Item = &TraceRow> {
+    let t_end = rows.last().map_or(0.0, |r| r.t);
+    rows.iter().filter(move |r| r.t >= t_end - seconds)
+}
+
+#[test]
+fn constant_disturbances_leave_no_x_e_with_the_compensated_surface() {
+    let model = model();
+    let g = paper_defaults().gains;
+    for d in [
+        [0.3, 0.5],
+        [-0.3, -0.5],
+        [0.3, -0.5],
+        [-0.3, 0.5],
+        [0.0, 0.8],
+        [-0.5, 0.0],
+    ] {
+        let disturbance = Disturbance::Constant([d[0], d[1], 0.1]);
+        // The lean that holds d; the paper's surface settles on it too, with a speed error
+        // −λ2λ3θ_eq that the velocity law (17) answers with x_e = λ2λ3θ_eq/β2 (E12).
+        let theta_eq = equilibrium_pitch(&model, d[0], d[1], 0.0, 1.0).theta_star;
+        let residual = g.lambda2 * g.lambda3 * theta_eq / g.beta2;
+
+        let (rows, m) = simulate(
+            &with_surface(Surface::Paper),
+            Reference::paper_line(),
+            disturbance,
+            30.0,
+        );
+        assert!(!m.fell, "{d:?}: the paper's surface fell");
+        for r in tail(&rows, 5.0) {
+            assert!(
+                (r.x_e - residual).abs() < 0.02 * residual.abs() + 1e-3,
+                "{d:?}, paper: x_e = {} at {} s, (E12) predicts {residual}",
+                r.x_e,
+                r.t
+            );
+            assert!(
+                (r.theta - theta_eq).abs() < 1e-3,
+                "{d:?}, paper: θ = {}, θ_eq = {theta_eq}",
+                r.theta
+            );
+        }
+
+        let (rows, m) = simulate(
+            &with_surface(Surface::Compensated),
+            Reference::paper_line(),
+            disturbance,
+            30.0,
+        );
+        assert!(!m.fell, "{d:?}: the compensated surface fell");
+        // y_e and δ_e still converge here, slowly, as the velocity law makes them with either
+        // surface; x_e is what the surface decides.
+        for r in tail(&rows, 5.0) {
+            assert!(
+                r.x_e.abs() < 1e-3,
+                "{d:?}, compensated: x_e = {} at {} s",
+                r.x_e,
+                r.t
+            );
+        }
+    }
+}
+
+#[test]
+fn a_constant_disturbance_on_the_circle_leaves_no_pose_error_either() {
+    let (rows, m) = simulate(
+        &with_surface(Surface::Compensated),
+        Reference::paper_circle(),
+        Disturbance::Constant([-0.2, 0.4, -0.1]),
+        40.0,
+    );
+    assert!(!m.fell);
+    for r in tail(&rows, 5.0) {
+        assert!(
+            r.x_e.abs() < 1e-3 && r.y_e.abs() < 1e-3 && r.delta_e.abs() < 1e-3,
+            "(x_e, y_e, δ_e) = ({}, {}, {}) at {} s",
+            r.x_e,
+            r.y_e,
+            r.delta_e,
+            r.t
+        );
+    }
+}
+
+#[test]
+fn the_paper_cases_meet_the_x_e_goal_with_the_compensated_surface() {
+    for reference in [Reference::paper_line(), Reference::paper_circle()] {
+        let cfg = with_surface(Surface::Compensated);
+        let (_, m) = simulate(
+            &cfg,
+            reference.clone(),
+            Disturbance::Paper { scale: 1.0 },
+            40.0,
+        );
+        let (_, paper) = simulate(
+            &with_surface(Surface::Paper),
+            reference,
+            Disturbance::Paper { scale: 1.0 },
+            40.0,
+        );
+        assert!(!m.fell);
+        assert!(m.x_e_rms_last10 <= 0.02, "x_e RMS {}", m.x_e_rms_last10);
+        assert!(
+            m.x_e_rms_last10 < paper.x_e_rms_last10 / 4.0,
+            "x_e RMS {} vs the paper's {}",
+            m.x_e_rms_last10,
+            paper.x_e_rms_last10
+        );
+        assert!(
+            m.chattering_index <= paper.chattering_index,
+            "chattering {} vs the paper's {}",
+            m.chattering_index,
+            paper.chattering_index
+        );
+    }
+}
+
+#[test]
+fn the_gain_check_verdict_holds_for_the_compensated_surface() {
+    // The check does not look at the surface: docs §6 shows the zero dynamics on σ = 0 are the
+    // paper's. The robot agrees on both sides of λ3_crit = 0.172.
+    let model = model();
+    for (lambda3, stable) in [(0.1, false), (0.15, false), (0.2, true), (0.3, true)] {
+        let mut cfg = with_surface(Surface::Compensated);
+        cfg.gains.lambda3 = lambda3;
+        let report = check(&model, &cfg.gains, cfg.period());
+        assert_eq!(report.is_stable(), stable, "λ3 = {lambda3}: {report}");
+        if !stable {
+            assert!(matches!(
+                report.faults.as_slice(),
+                [GainFault::Lambda3BelowCritical { .. }]
+            ));
+        }
+        let (_, m) = simulate(
+            &cfg,
+            Reference::paper_line(),
+            Disturbance::Paper { scale: 1.0 },
+            20.0,
+        );
+        assert_eq!(
+            m.fell, !stable,
+            "λ3 = {lambda3}: fell at {:?}, max |θ| {}",
+            m.fell_at_s, m.max_abs_theta
+        );
+    }
+}
