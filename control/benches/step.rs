@@ -5,7 +5,7 @@ use std::hint::black_box;
 use std::time::Instant;
 
 use control::config::paper_defaults;
-use control::{Controller, Measurement, Pose, Reference};
+use control::{Controller, Measurement, Pose, Reference, Surface};
 use criterion::Criterion;
 
 /// A measurement that wanders, so branches and the switching function see varied inputs.
@@ -24,13 +24,14 @@ fn measurement(k: u64) -> Measurement {
     }
 }
 
-fn criterion_step(c: &mut Criterion) {
-    let cfg = paper_defaults();
+fn criterion_step(c: &mut Criterion, surface: Surface, name: &str) {
+    let mut cfg = paper_defaults();
+    cfg.gains.surface = surface;
     let mut controller = Controller::from_config(&cfg);
     let mut reference = Reference::paper_circle();
     let inputs: Vec<Measurement> = (0..4096).map(measurement).collect();
     let mut k = 0usize;
-    c.bench_function("controller_step", |b| {
+    c.bench_function(name, |b| {
         b.iter(|| {
             k = (k + 1) % inputs.len();
             let r = reference.sample();
@@ -72,7 +73,8 @@ fn percentiles() {
 
 fn main() {
     let mut c = Criterion::default().configure_from_args();
-    criterion_step(&mut c);
+    criterion_step(&mut c, Surface::Paper, "controller_step");
+    criterion_step(&mut c, Surface::Compensated, "controller_step_compensated");
     c.final_summary();
     // `cargo bench -- <filter>` and `cargo test --benches` pass arguments; run the percentile
     // harness only for a full `cargo bench`.

@@ -1,7 +1,8 @@
 //! Pure maths of the balancing controller of "Robust Tracking Control for Self-balancing Mobile
 //! Robots Using Disturbance Observer": the model (1)–(5) with its misprints corrected, the
 //! velocity law (17), the nonlinear disturbance observer (23), the sliding-mode torques (33) and
-//! (39), the gain check, reference trajectories and the offline simulator core.
+//! (39), the gain check, reference trajectories and the offline simulator core; and a
+//! disturbance-compensated sliding surface (docs/compensated-surface.md).
 //!
 //! No I/O and no allocation happen in [`Controller::step`]; binaries own clocks, buses and threads.
 
