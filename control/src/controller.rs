@@ -6,7 +6,7 @@
 use crate::compensated::equilibrium_pitch;
 use crate::config::{ControlConfig, Gains, Limits, Surface};
 use crate::kinematics::{pose_error, velocity_law, Pose, PoseError, RefSample, VelocityCommand};
-use crate::model::{Model, Torques};
+use crate::model::{Dynamics, Model, Torques};
 use crate::observer::{Estimate, Observer};
 use crate::smc::{
     c_delta, c_theta, chi, chi_compensated, s_yaw, sigma, sigma_compensated, switch, WheelTorques,
@@ -168,38 +168,7 @@ impl Controller {
                 0.0,
             ),
             Surface::Compensated => {
-                // θ* from D̂ alone (a = 0, not v̇_c): it then depends on no state the controller
-                // feeds back, and a jump of the reference does not move it (docs §3).
-                let eq = equilibrium_pitch(
-                    &self.model,
-                    estimate.d_hat[0],
-                    estimate.d_hat[1],
-                    0.0,
-                    g.theta_star_max_rad,
-                );
-                // θ̇* from the observer's own estimate of Ḋ: no differentiation (docs §4).
-                let theta_star_dot = eq.rate(estimate.d_dot_hat[0], estimate.d_dot_hat[1], 0.0);
-                (
-                    sigma_compensated(
-                        m.v,
-                        command.v_c,
-                        m.theta,
-                        m.theta_dot,
-                        eq.theta_star,
-                        g.lambda2,
-                        g.lambda3,
-                    ),
-                    chi_compensated(
-                        &dyn_,
-                        vc_dot,
-                        m.theta_dot,
-                        theta_star_dot,
-                        g.lambda2,
-                        g.lambda3,
-                    ),
-                    eq.theta_star,
-                    theta_star_dot,
-                )
+                compensated_terms(&self.model, g, m, command.v_c, vc_dot, &dyn_, &estimate)
             }
         };
         let sw_sigma = switch(g.switching, sigma, g.boundary_layer);
@@ -239,4 +208,50 @@ impl Controller {
             estimate,
         }
     }
+}
+
+/// σ, χ, θ* and θ̇*_ff of the compensated surface (docs/compensated-surface.md (E5)–(E9)). Kept
+/// out of line so that the paper's path through `step` compiles as it did without it.
+#[inline(never)]
+fn compensated_terms(
+    model: &Model,
+    g: &Gains,
+    m: &Measurement,
+    v_c: f64,
+    vc_dot: f64,
+    dyn_: &Dynamics,
+    estimate: &Estimate,
+) -> (f64, f64, f64, f64) {
+    // θ* from D̂ alone (a = 0, not v̇_c): the observer's error does not depend on the control, so
+    // θ* is exogenous to the loop, and a jump of the reference does not move it (docs §3).
+    let eq = equilibrium_pitch(
+        model,
+        estimate.d_hat[0],
+        estimate.d_hat[1],
+        0.0,
+        g.theta_star_max_rad,
+    );
+    // θ̇* from the observer's own estimate of Ḋ: no differentiation (docs §4).
+    let theta_star_dot = eq.rate(estimate.d_dot_hat[0], estimate.d_dot_hat[1], 0.0);
+    (
+        sigma_compensated(
+            m.v,
+            v_c,
+            m.theta,
+            m.theta_dot,
+            eq.theta_star,
+            g.lambda2,
+            g.lambda3,
+        ),
+        chi_compensated(
+            dyn_,
+            vc_dot,
+            m.theta_dot,
+            theta_star_dot,
+            g.lambda2,
+            g.lambda3,
+        ),
+        eq.theta_star,
+        theta_star_dot,
+    )
 }
