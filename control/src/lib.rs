@@ -1,10 +1,12 @@
 //! Pure maths of the balancing controller of "Robust Tracking Control for Self-balancing Mobile
 //! Robots Using Disturbance Observer": the model (1)–(5) with its misprints corrected, the
 //! velocity law (17), the nonlinear disturbance observer (23), the sliding-mode torques (33) and
-//! (39), the gain check, reference trajectories and the offline simulator core.
+//! (39), the gain check, reference trajectories and the offline simulator core; and a
+//! disturbance-compensated sliding surface (docs/compensated-surface.md).
 //!
 //! No I/O and no allocation happen in [`Controller::step`]; binaries own clocks, buses and threads.
 
+pub mod compensated;
 pub mod config;
 pub mod controller;
 pub mod gaincheck;
@@ -19,7 +21,7 @@ pub mod smc;
 #[cfg(test)]
 mod paper_tests;
 
-pub use config::{ConfigError, ControlConfig, Gains, Limits, Switching};
+pub use config::{ConfigError, ControlConfig, Gains, Limits, Surface, Switching};
 pub use controller::{ControlOutput, Controller, Measurement};
 pub use kinematics::{Pose, PoseError, RefSample};
 pub use model::{Model, PlantState, Torques};
