@@ -79,6 +79,8 @@ pub struct Controller {
     /// Smoothing factor of the v̇_c low-pass (1 = unfiltered).
     vc_dot_alpha: f64,
     observer: Observer,
+    /// False runs (33), (39) with D̂ = 0: the sliding-mode law alone, for comparison.
+    observer_enabled: bool,
     vc_prev: Option<f64>,
     vc_dot: f64,
 }
@@ -99,6 +101,7 @@ impl Controller {
             h: period_s,
             vc_dot_alpha,
             observer: Observer::new(gains.l1, gains.l2),
+            observer_enabled: true,
             vc_prev: None,
             vc_dot: 0.0,
         }
@@ -106,6 +109,12 @@ impl Controller {
 
     pub fn from_config(cfg: &ControlConfig) -> Self {
         Self::new(Model::new(cfg.robot), cfg.gains, cfg.limits, cfg.period())
+    }
+
+    /// With `false`, D̂ = Ḋ̂ = 0 in every step: the sliding-mode law without the observer (23).
+    pub fn with_observer(mut self, enabled: bool) -> Self {
+        self.observer_enabled = enabled;
+        self
     }
 
     pub fn model(&self) -> &Model {
@@ -149,7 +158,11 @@ impl Controller {
         self.vc_prev = Some(command.v_c);
 
         let dyn_ = self.model.dynamics(m.theta, m.theta_dot);
-        let estimate = self.observer.estimate(x2);
+        let estimate = if self.observer_enabled {
+            self.observer.estimate(x2)
+        } else {
+            Estimate::default()
+        };
 
         let sigma = sigma(m.v, command.v_c, m.theta, m.theta_dot, g.lambda2, g.lambda3);
         let chi = chi(&dyn_, vc_dot, m.theta_dot, g.lambda2, g.lambda3);
@@ -170,8 +183,10 @@ impl Controller {
 
         let wheels = WheelTorques::split(c_th, c_de, self.limits.torque_per_wheel_nm);
         let applied = wheels.applied();
-        self.observer
-            .advance(dyn_.accelerations(applied, [0.0; 3]), &estimate, self.h);
+        if self.observer_enabled {
+            self.observer
+                .advance(dyn_.accelerations(applied, [0.0; 3]), &estimate, self.h);
+        }
 
         ControlOutput {
             error,

@@ -1,14 +1,17 @@
 //! Pure maths of the balancing controller of "Robust Tracking Control for Self-balancing Mobile
 //! Robots Using Disturbance Observer": the model (1)–(5) with its misprints corrected, the
 //! velocity law (17), the nonlinear disturbance observer (23), the sliding-mode torques (33) and
-//! (39), the gain check, reference trajectories and the offline simulator core.
+//! (39), the gain check, reference trajectories, the offline simulator core and the baseline
+//! controllers it compares the scheme with.
 //!
 //! No I/O and no allocation happen in [`Controller::step`]; binaries own clocks, buses and threads.
 
+pub mod baselines;
 pub mod config;
 pub mod controller;
 pub mod gaincheck;
 pub mod kinematics;
+pub mod law;
 pub mod model;
 pub mod observer;
 pub mod params;
@@ -22,6 +25,7 @@ mod paper_tests;
 pub use config::{ConfigError, ControlConfig, Gains, Limits, Switching};
 pub use controller::{ControlOutput, Controller, Measurement};
 pub use kinematics::{Pose, PoseError, RefSample};
+pub use law::TrackingLaw;
 pub use model::{Model, PlantState, Torques};
 pub use params::RobotParams;
 pub use reference::{Profile, Reference, VelocityTable};

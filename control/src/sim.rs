@@ -1,11 +1,18 @@
 //! The offline simulator core: plant and controller stepped in lock-step, deterministic.
 //! The plant is integrated with RK4 at an internal step finer than the control period, the
-//! torques held between control updates (zero-order hold, as a drive would).
+//! torques held between control updates (zero-order hold, as a drive would). Any
+//! [`TrackingLaw`] can be driven; [`Sensors`] adds measurement noise and latency between the
+//! plant and the controller.
 
+use rand_chacha::rand_core::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
 use serde::Serialize;
+use thiserror::Error;
 
 use crate::controller::{Controller, Measurement};
-use crate::kinematics::Pose;
+use crate::kinematics::{pose_error, Pose};
+use crate::law::TrackingLaw;
 use crate::model::{Model, PlantState};
 use crate::reference::Reference;
 
@@ -46,10 +53,132 @@ impl Disturbance {
     }
 }
 
+/// Standard deviations of white Gaussian noise added to each measured signal, and the seed of its
+/// generator. The odometry pose is left exact: it is integrated from encoder counts, whose
+/// quantisation error does not accumulate the way white noise on v would.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SensorNoise {
+    /// σ of θ, rad.
+    pub theta: f64,
+    /// σ of θ̇, rad/s.
+    pub theta_dot: f64,
+    /// σ of v, m/s.
+    pub v: f64,
+    /// σ of ω, rad/s.
+    pub omega: f64,
+    pub seed: u64,
+}
+
+impl SensorNoise {
+    /// A consumer-grade IMU and encoders read at 1 kHz: θ from a complementary filter to 0.1°
+    /// (1.7 mrad), gyro rate noise 0.02 rad/s per sample (≈ 0.6 mrad/s/√Hz over a 500 Hz band),
+    /// wheel speed from differenced encoder counts to 0.01 m/s, yaw rate 0.02 rad/s.
+    pub const TYPICAL: SensorNoise = SensorNoise {
+        theta: 1.7e-3,
+        theta_dot: 0.02,
+        v: 0.01,
+        omega: 0.02,
+        seed: 0x5eed,
+    };
+}
+
+/// Most periods of measurement latency [`Sensors`] holds.
+pub const MAX_LATENCY_PERIODS: usize = 7;
+const RING: usize = MAX_LATENCY_PERIODS + 1;
+
+/// Why a sensor model was refused.
+#[derive(Debug, Error, PartialEq)]
+pub enum SensorError {
+    #[error("latency of {periods} periods exceeds the {MAX_LATENCY_PERIODS} the simulator holds")]
+    Latency { periods: usize },
+    #[error("noise sigma of {name} must be finite and >= 0 (got {value})")]
+    Sigma { name: &'static str, value: f64 },
+}
+
+/// What stands between the plant and the controller: optional noise, then a latency of whole
+/// periods — the controller sees, in period k, the (noisy) measurement taken in period k − n,
+/// as when the sensor frames of a bus cycle arrive n cycles late; the torques it computes act
+/// at once. Before n periods have passed it sees the first measurement (the robot at rest).
+#[derive(Debug, Clone)]
+pub struct Sensors {
+    noise: Option<SensorNoise>,
+    rng: ChaCha8Rng,
+    latency: usize,
+    /// The last `RING` measurements, a fixed-size ring (no allocation per period).
+    ring: [Measurement; RING],
+    taken: usize,
+}
+
+impl Sensors {
+    /// Exact, immediate measurements.
+    pub fn perfect() -> Self {
+        Self {
+            noise: None,
+            rng: ChaCha8Rng::seed_from_u64(0),
+            latency: 0,
+            ring: [Measurement::default(); RING],
+            taken: 0,
+        }
+    }
+
+    pub fn new(noise: Option<SensorNoise>, latency_periods: usize) -> Result<Self, SensorError> {
+        if latency_periods > MAX_LATENCY_PERIODS {
+            return Err(SensorError::Latency {
+                periods: latency_periods,
+            });
+        }
+        if let Some(n) = noise {
+            for (name, value) in [
+                ("theta", n.theta),
+                ("theta_dot", n.theta_dot),
+                ("v", n.v),
+                ("omega", n.omega),
+            ] {
+                if !(value.is_finite() && value >= 0.0) {
+                    return Err(SensorError::Sigma { name, value });
+                }
+            }
+        }
+        Ok(Self {
+            noise,
+            rng: ChaCha8Rng::seed_from_u64(noise.map_or(0, |n| n.seed)),
+            latency: latency_periods,
+            ..Self::perfect()
+        })
+    }
+
+    /// The measurement the controller sees this period, given the true one.
+    pub fn sense(&mut self, truth: Measurement) -> Measurement {
+        let mut m = truth;
+        if let Some(n) = self.noise {
+            // A fixed order of draws, so a seed gives one noise sequence whatever the controller.
+            let mut draw = |sigma: f64| -> f64 {
+                let z: f64 = StandardNormal.sample(&mut self.rng);
+                sigma * z
+            };
+            m.theta += draw(n.theta);
+            m.theta_dot += draw(n.theta_dot);
+            m.v += draw(n.v);
+            m.omega += draw(n.omega);
+        }
+        if self.latency == 0 {
+            return m;
+        }
+        if self.taken == 0 {
+            self.ring = [m; RING];
+        }
+        let k = self.taken % RING;
+        self.ring[k] = m;
+        self.taken += 1;
+        self.ring[(k + RING - self.latency) % RING]
+    }
+}
+
 /// One control period of a run; the columns of `trace.csv`.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
 pub struct TraceRow {
     pub t: f64,
+    /// True state; the pose errors are those of the true pose, not of what the controller saw.
     pub x_world: f64,
     pub y_world: f64,
     pub delta: f64,
@@ -93,6 +222,8 @@ pub struct Metrics {
     pub c_theta_max: f64,
     pub c_delta_max: f64,
     pub chattering_index: f64,
+    /// Largest |τ| either wheel was sent, N·m.
+    pub tau_wheel_max: f64,
 }
 
 /// Largest plant integration step, s: a quarter of the 1 kHz period.
@@ -100,9 +231,9 @@ pub const MAX_PLANT_STEP_S: f64 = 2.5e-4;
 
 /// Plant and controller in lock-step.
 #[derive(Debug, Clone)]
-pub struct OfflineSim {
+pub struct OfflineSim<C = Controller> {
     plant: Model,
-    controller: Controller,
+    controller: C,
     reference: Reference,
     disturbance: Disturbance,
     tilt_limit: f64,
@@ -110,13 +241,14 @@ pub struct OfflineSim {
     t: f64,
     substeps: usize,
     fell_at: Option<f64>,
+    sensors: Sensors,
 }
 
-impl OfflineSim {
-    /// The robot starts at the origin, at rest, upright (paper §IV).
+impl<C: TrackingLaw> OfflineSim<C> {
+    /// The robot starts at the origin, at rest, upright (paper §IV). Sensors are perfect.
     pub fn new(
         plant: Model,
-        controller: Controller,
+        controller: C,
         reference: Reference,
         disturbance: Disturbance,
         tilt_limit: f64,
@@ -132,7 +264,14 @@ impl OfflineSim {
             t: 0.0,
             substeps,
             fell_at: None,
+            sensors: Sensors::perfect(),
         }
+    }
+
+    /// Replaces the perfect sensors.
+    pub fn with_sensors(mut self, sensors: Sensors) -> Self {
+        self.sensors = sensors;
+        self
     }
 
     pub fn state(&self) -> &PlantState {
@@ -143,7 +282,7 @@ impl OfflineSim {
         self.fell_at
     }
 
-    /// The controller's measurement of the true state (perfect sensors).
+    /// The true state as the controller's measurement would be with perfect sensors.
     fn measure(&self) -> Measurement {
         let s = &self.state;
         Measurement {
@@ -165,11 +304,13 @@ impl OfflineSim {
         if self.fell_at.is_some() {
             return None;
         }
-        let m = self.measure();
+        let truth = self.measure();
+        let m = self.sensors.sense(truth);
         let r = self.reference.sample();
         let out = self.controller.step(&m, &r);
         let d = self.disturbance.at(self.t);
         let s = self.state;
+        let error = pose_error(truth.pose, r.pose);
         let row = TraceRow {
             t: self.t,
             x_world: s.px,
@@ -178,9 +319,9 @@ impl OfflineSim {
             x_ref: r.pose.x,
             y_ref: r.pose.y,
             delta_ref: r.pose.delta,
-            x_e: out.error.x_e,
-            y_e: out.error.y_e,
-            delta_e: out.error.delta_e,
+            x_e: error.x_e,
+            y_e: error.y_e,
+            delta_e: error.delta_e,
             v: s.v,
             theta: s.theta,
             theta_dot: s.theta_dot,
@@ -236,14 +377,23 @@ pub fn simulate(
     disturbance: Disturbance,
     seconds: f64,
 ) -> (Vec<TraceRow>, Metrics) {
-    let mut sim = OfflineSim::new(
+    let sim = OfflineSim::new(
         Model::new(cfg.robot),
         Controller::from_config(cfg),
         reference,
         disturbance,
         cfg.limits.tilt_rad,
     );
-    let mut rows = Vec::with_capacity((seconds * cfg.rate_hz).round() as usize);
+    run_to_end(sim, seconds)
+}
+
+/// Runs `sim` for `seconds` (or until the robot falls): its rows and its metrics.
+pub fn run_to_end<C: TrackingLaw>(
+    mut sim: OfflineSim<C>,
+    seconds: f64,
+) -> (Vec<TraceRow>, Metrics) {
+    let n = (seconds / sim.controller.period()).round() as usize;
+    let mut rows = Vec::with_capacity(n);
     sim.run(seconds, |row| rows.push(*row));
     let metrics = Metrics::from_rows(&rows, sim.fell_at());
     (rows, metrics)
@@ -294,6 +444,85 @@ impl Metrics {
             c_theta_max: max_abs(|r| r.c_theta),
             c_delta_max: max_abs(|r| r.c_delta),
             chattering_index,
+            tau_wheel_max: max_abs(|r| r.tau_right).max(max_abs(|r| r.tau_left)),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn speed(v: f64) -> Measurement {
+        Measurement {
+            v,
+            ..Measurement::default()
+        }
+    }
+
+    #[test]
+    fn latency_delays_by_whole_periods_and_starts_from_the_first_measurement() {
+        for latency in [0, 1, 2, MAX_LATENCY_PERIODS] {
+            let mut sensors = Sensors::new(None, latency).unwrap();
+            for k in 0..40usize {
+                let seen = sensors.sense(speed(k as f64)).v;
+                assert_eq!(seen, k.saturating_sub(latency) as f64, "latency {latency}");
+            }
+        }
+        assert_eq!(
+            Sensors::new(None, MAX_LATENCY_PERIODS + 1).unwrap_err(),
+            SensorError::Latency {
+                periods: MAX_LATENCY_PERIODS + 1
+            }
+        );
+    }
+
+    #[test]
+    fn noise_has_its_sigma_and_its_seed_fixes_it() {
+        let noise = SensorNoise::TYPICAL;
+        let mut a = Sensors::new(Some(noise), 0).unwrap();
+        let n = 50_000;
+        let samples: Vec<Measurement> = (0..n).map(|_| a.sense(speed(0.3))).collect();
+        let stats = |f: fn(&Measurement) -> f64| {
+            let mean = samples.iter().map(f).sum::<f64>() / n as f64;
+            let var = samples.iter().map(|m| (f(m) - mean).powi(2)).sum::<f64>() / n as f64;
+            (mean, var.sqrt())
+        };
+        for (name, f, sigma, truth) in [
+            (
+                "theta",
+                (|m: &Measurement| m.theta) as fn(&Measurement) -> f64,
+                noise.theta,
+                0.0,
+            ),
+            ("theta_dot", |m| m.theta_dot, noise.theta_dot, 0.0),
+            ("v", |m| m.v, noise.v, 0.3),
+            ("omega", |m| m.omega, noise.omega, 0.0),
+        ] {
+            let (mean, sd) = stats(f);
+            assert!(
+                (sd - sigma).abs() < 0.02 * sigma,
+                "{name}: σ {sd} vs {sigma}"
+            );
+            assert!((mean - truth).abs() < 0.02 * sigma, "{name}: mean {mean}");
+        }
+        assert_eq!(samples[0].pose, Pose::default(), "the pose is left exact");
+
+        let mut b = Sensors::new(Some(noise), 0).unwrap();
+        assert!(samples.iter().take(100).all(|m| *m == b.sense(speed(0.3))));
+        let mut c = Sensors::new(Some(SensorNoise { seed: 7, ..noise }), 0).unwrap();
+        assert_ne!(samples[0], c.sense(speed(0.3)));
+
+        let bad = SensorNoise {
+            omega: -0.1,
+            ..noise
+        };
+        assert_eq!(
+            Sensors::new(Some(bad), 0).unwrap_err(),
+            SensorError::Sigma {
+                name: "omega",
+                value: -0.1
+            }
+        );
     }
 }

@@ -1,7 +1,9 @@
 //! The control step allocates nothing: a counting global allocator watches this thread.
 
+use control::baselines::{Lqr, LqrWeights, Pid, PidGains};
 use control::config::paper_defaults;
-use control::{Controller, Measurement, Pose, Reference};
+use control::sim::{SensorNoise, Sensors};
+use control::{Controller, Measurement, Model, Pose, Reference, TrackingLaw};
 
 #[global_allocator]
 static ALLOC: alloc_count::Counting = alloc_count::Counting;
@@ -40,4 +42,41 @@ fn controller_step_and_reference_advance_allocate_nothing() {
         }
     });
     assert_eq!(n, 0, "the control step allocated {n} times");
+}
+
+#[test]
+fn baselines_and_noisy_delayed_sensors_allocate_nothing() {
+    let cfg = paper_defaults();
+    let lqr = Lqr::new(
+        &Model::new(cfg.robot),
+        cfg.gains,
+        cfg.limits,
+        cfg.period(),
+        &LqrWeights::default(),
+    )
+    .unwrap();
+    let pid = Pid::new(cfg.gains, PidGains::default(), cfg.limits, cfg.period());
+    let mut laws: [Box<dyn TrackingLaw>; 3] = [
+        Box::new(lqr),
+        Box::new(pid),
+        Box::new(Controller::from_config(&cfg).with_observer(false)),
+    ];
+    let mut sensors = Sensors::new(Some(SensorNoise::TYPICAL), 2).unwrap();
+    let mut reference = Reference::paper_circle();
+    let truth = Measurement {
+        v: 0.1,
+        theta: 0.02,
+        ..Measurement::default()
+    };
+    let n = allocations_during(|| {
+        for _ in 0..10_000 {
+            let r = reference.sample();
+            let m = sensors.sense(truth);
+            for law in laws.iter_mut() {
+                std::hint::black_box(law.step(&m, &r));
+            }
+            reference.advance(cfg.period());
+        }
+    });
+    assert_eq!(n, 0, "the baselines or the sensors allocated {n} times");
 }
