@@ -20,6 +20,7 @@ use std::sync::OnceLock;
 use control::TraceRow;
 use plotters::coord::Shift;
 use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 use plotters::style::{register_font, FontStyle};
 
 /// Width of every figure, pixels.
@@ -584,6 +585,193 @@ fn draw_path<DB: DrawingBackend>(
     Ok(())
 }
 
+/// Colours of the compared runs in the study's figures, in the order the runs are given.
+const PALETTE: [RGBColor; 6] = [
+    ROBOT,
+    REFERENCE,
+    THIRD,
+    FOURTH,
+    RGBColor(0x94, 0x67, 0xbd),
+    RGBColor(0x8c, 0x56, 0x4b),
+];
+
+/// One bar of a grouped bar chart.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Bar {
+    Value(f64),
+    /// The run fell: drawn as a cross at the top of the chart.
+    Fell,
+    /// Not run (the factor does not apply to this controller).
+    Absent,
+}
+
+/// One colour of a grouped bar chart: a bar per group.
+pub struct BarSeries {
+    pub label: &'static str,
+    pub bars: Vec<Bar>,
+}
+
+/// Renders a grouped bar chart into `path`: one group per entry of `groups`, one bar per series
+/// in each group.
+pub fn write_bar_chart(
+    path: &Path,
+    file: &'static str,
+    heading: &str,
+    y_desc: &'static str,
+    groups: &[&'static str],
+    series: &[BarSeries],
+) -> Result<PathBuf, FiguresError> {
+    ensure_font()?;
+    let draw_err = |e: DrawingAreaErrorKind<_>| FiguresError::Draw {
+        file,
+        message: e.to_string(),
+    };
+    let mut rgb = vec![0u8; (WIDTH * HEIGHT * 3) as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut rgb, (WIDTH, HEIGHT)).into_drawing_area();
+        draw_bars(&root, heading, y_desc, groups, series).map_err(draw_err)?;
+        root.present().map_err(draw_err)?;
+    }
+    let png = encode_png(file, &rgb)?;
+    std::fs::write(path, png).map_err(|source| FiguresError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    Ok(path.to_path_buf())
+}
+
+fn draw_bars<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    heading: &str,
+    y_desc: &'static str,
+    groups: &[&'static str],
+    series: &[BarSeries],
+) -> DrawResult<DB> {
+    root.fill(&WHITE)?;
+    let body = root.titled(heading, (FONT_FAMILY, TITLE_SIZE))?;
+    let top = series
+        .iter()
+        .flat_map(|s| s.bars.iter())
+        .filter_map(|b| match b {
+            Bar::Value(v) if v.is_finite() => Some(*v),
+            _ => None,
+        })
+        .fold(0.0, f64::max);
+    let y1 = if top > 0.0 { 1.12 * top } else { 1.0 };
+    let n = groups.len().max(1);
+    let mut chart = ChartBuilder::on(&body)
+        .margin(8)
+        .margin_right(24)
+        .x_label_area_size(40)
+        .y_label_area_size(100)
+        .build_cartesian_2d(-0.5..n as f64 - 0.5, 0.0..y1)?;
+    let y_fmt = tick_formatter(0.0, y1, Y_TICKS);
+    chart
+        .configure_mesh()
+        .y_desc(y_desc)
+        .label_style((FONT_FAMILY, LABEL_SIZE))
+        .axis_desc_style((FONT_FAMILY, DESC_SIZE))
+        .light_line_style(WHITE)
+        .bold_line_style(BLACK.mix(0.12))
+        .disable_x_mesh()
+        .x_labels(0)
+        .y_labels(Y_TICKS)
+        .y_label_formatter(&y_fmt)
+        .draw()?;
+    // Group names under their groups, placed in pixels: a numeric axis would put its ticks at
+    // round numbers, not at the groups.
+    let style = TextStyle::from((FONT_FAMILY, LABEL_SIZE - 2).into_font())
+        .pos(Pos::new(HPos::Center, VPos::Top));
+    for (g, name) in groups.iter().enumerate() {
+        let (x, y) = chart.backend_coord(&(g as f64, 0.0));
+        root.draw(&Text::new(*name, (x, y + 8), style.clone()))?;
+    }
+    let width = 0.8 / series.len().max(1) as f64;
+    for (k, s) in series.iter().enumerate() {
+        let color = PALETTE[k % PALETTE.len()];
+        let left = |g: usize| g as f64 - 0.4 + k as f64 * width;
+        chart
+            .draw_series(s.bars.iter().enumerate().filter_map(|(g, b)| match *b {
+                Bar::Value(v) if v.is_finite() => Some(Rectangle::new(
+                    [(left(g), 0.0), (left(g) + 0.9 * width, v)],
+                    color.filled(),
+                )),
+                _ => None,
+            }))?
+            .label(s.label)
+            .legend(move |(x, y)| Rectangle::new([(x, y - 6), (x + 16, y + 6)], color.filled()));
+        chart.draw_series(s.bars.iter().enumerate().filter_map(|(g, b)| match b {
+            Bar::Fell => Some(Cross::new(
+                (left(g) + 0.45 * width, 0.96 * y1),
+                8,
+                color.stroke_width(3),
+            )),
+            _ => None,
+        }))?;
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperLeft)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK.mix(0.4))
+        .label_font((FONT_FAMILY, LABEL_SIZE))
+        .draw()?;
+    Ok(())
+}
+
+/// A panel of [`write_overlay`]: its axis description and the column it plots.
+pub type OverlayPanel = (&'static str, fn(&TraceRow) -> f64);
+
+/// Renders stacked time plots of several runs overlaid, one colour per run, into `path`.
+pub fn write_overlay(
+    path: &Path,
+    file: &'static str,
+    heading: &str,
+    panels: &[OverlayPanel],
+    runs: &[(&'static str, &[TraceRow])],
+) -> Result<PathBuf, FiguresError> {
+    if runs.iter().all(|(_, rows)| rows.is_empty()) {
+        return Err(FiguresError::Empty);
+    }
+    ensure_font()?;
+    let draw_err = |e: DrawingAreaErrorKind<_>| FiguresError::Draw {
+        file,
+        message: e.to_string(),
+    };
+    let t1 = runs
+        .iter()
+        .filter_map(|(_, rows)| rows.last().map(|r| r.t))
+        .fold(0.0, f64::max);
+    let panels: Vec<Panel> = panels
+        .iter()
+        .map(|&(y_desc, column)| Panel {
+            y_desc,
+            series: runs
+                .iter()
+                .enumerate()
+                .map(|(k, &(label, rows))| Series {
+                    label,
+                    color: PALETTE[k % PALETTE.len()],
+                    points: decimate(rows, column),
+                })
+                .collect(),
+        })
+        .collect();
+    let mut rgb = vec![0u8; (WIDTH * HEIGHT * 3) as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut rgb, (WIDTH, HEIGHT)).into_drawing_area();
+        let range = if t1 > 0.0 { (0.0, t1) } else { (0.0, 1.0) };
+        draw_time_panels(&root, heading, range, &panels).map_err(draw_err)?;
+        root.present().map_err(draw_err)?;
+    }
+    let png = encode_png(file, &rgb)?;
+    std::fs::write(path, png).map_err(|source| FiguresError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    Ok(path.to_path_buf())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -711,6 +899,47 @@ mod tests {
             let colours = colour_count(&bytes);
             assert!(colours > 50, "{}: {colours} colours", path.display());
         }
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
+    fn study_figures_render_with_fallen_and_absent_bars() {
+        let dir = temp_dir("study");
+        let series = [
+            BarSeries {
+                label: "a",
+                bars: vec![Bar::Value(0.1), Bar::Fell, Bar::Value(0.3)],
+            },
+            BarSeries {
+                label: "b",
+                bars: vec![Bar::Value(0.05), Bar::Absent, Bar::Value(f64::NAN)],
+            },
+        ];
+        let bars = write_bar_chart(
+            &dir.join("bars.png"),
+            "bars.png",
+            "bars",
+            "x [m]",
+            &["one", "two", "three"],
+            &series,
+        )
+        .expect("bar chart");
+        let rows = circle_rows(8000);
+        let overlay = write_overlay(
+            &dir.join("overlay.png"),
+            "overlay.png",
+            "overlay",
+            &[("θ [rad]", |r| r.theta), ("xₑ [m]", |r| r.x_e)],
+            &[("a", &rows), ("b", &rows[..4000])],
+        )
+        .expect("overlay");
+        for path in [bars, overlay] {
+            let bytes = std::fs::read(&path).expect("read figure");
+            assert_eq!(png_size(&bytes), (WIDTH, HEIGHT));
+            assert!(colour_count(&bytes) > 50, "{}", path.display());
+        }
+        let err = write_overlay(&dir.join("x.png"), "x.png", "x", &[], &[("a", &[])]);
+        assert!(matches!(err, Err(FiguresError::Empty)));
         std::fs::remove_dir_all(&dir).ok();
     }
 

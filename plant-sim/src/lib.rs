@@ -1,7 +1,9 @@
-//! balanced-sim: the robot as a process on the bus, and the offline lock-step simulator.
+//! balanced-sim: the robot as a process on the bus, the offline lock-step simulator, and the
+//! controller study run on it.
 
 pub mod drives;
 pub mod figures;
 pub mod offline;
 pub mod realtime;
 pub mod sim_config;
+pub mod study;

@@ -1,4 +1,5 @@
-//! `balanced-sim`: the robot on the bus (`run`), or plant and controller in lock-step (`offline`).
+//! `balanced-sim`: the robot on the bus (`run`), plant and controller in lock-step (`offline`),
+//! or the paper's controller against baselines over a grid of stresses (`study`).
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -13,6 +14,7 @@ use drivers::BusSpec;
 use plant_sim::offline::{load_profile, write_outputs, Case, OfflineError, OfflineRun};
 use plant_sim::realtime::{Faults, Scenario, Silence};
 use plant_sim::sim_config::SimConfig;
+use plant_sim::study::{write_outputs as write_study, Study};
 
 #[derive(Parser)]
 #[command(name = "balanced-sim", version, about)]
@@ -82,6 +84,33 @@ enum Command {
         #[arg(long)]
         out: PathBuf,
     },
+    /// The paper's controller and its baselines over a grid of stresses (docs/controller-study.md).
+    Study {
+        /// Configuration file (default: the built-in deploy/config/paper.toml).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Simulated time per run, s.
+        #[arg(long, default_value_t = 40.0)]
+        duration: f64,
+        /// Cases to run (default: both).
+        #[arg(long, value_enum, value_delimiter = ',')]
+        cases: Vec<Case>,
+        /// Conditions to run, by name (default: all; an unknown name lists them).
+        #[arg(long, value_delimiter = ',')]
+        conditions: Vec<String>,
+        /// Controllers to run, by name (default: all; an unknown name lists them).
+        #[arg(long, value_delimiter = ',')]
+        controllers: Vec<String>,
+        /// Worker threads (default: the available cores).
+        #[arg(long)]
+        jobs: Option<usize>,
+        /// Skip the PNG figures.
+        #[arg(long)]
+        no_figures: bool,
+        /// Output directory for study.csv, study.md and the figures.
+        #[arg(long)]
+        out: PathBuf,
+    },
 }
 
 fn positive(name: &'static str, value: f64) -> Result<f64, OfflineError> {
@@ -135,9 +164,91 @@ fn run(bus: &BusSpec, config: &Path, scenario: Scenario, faults: Faults) -> Exit
     }
 }
 
+#[allow(clippy::too_many_arguments)]
+fn study(
+    config: Option<&Path>,
+    duration: f64,
+    cases: Vec<Case>,
+    conditions: &[String],
+    controllers: &[String],
+    jobs: Option<usize>,
+    no_figures: bool,
+    out: &Path,
+) -> ExitCode {
+    let started = Instant::now();
+    let setup = (|| -> anyhow::Result<Study> {
+        let cfg = match config {
+            Some(path) => ControlConfig::load(path)?,
+            None => control::config::paper_defaults(),
+        };
+        let jobs = match jobs {
+            Some(0) => anyhow::bail!("--jobs must be at least 1"),
+            Some(n) => n,
+            None => std::thread::available_parallelism().map_or(1, |n| n.get()),
+        };
+        Ok(Study::new(
+            cfg,
+            positive("duration", duration)?,
+            cases,
+            conditions,
+            controllers,
+            jobs,
+        )?)
+    })();
+    let study = match setup {
+        Ok(study) => study,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            return ExitCode::from(2);
+        }
+    };
+    let cells = study.cells().len();
+    let written = study.run().and_then(|results| {
+        let simulated = started.elapsed();
+        write_study(&study, &results, out, !no_figures).map(|paths| (paths, simulated))
+    });
+    match written {
+        Ok((paths, simulated)) => {
+            println!(
+                "{cells} runs of {} s on {} threads in {:.2} s (simulation {:.2} s); wrote {} files to {}",
+                study.duration_s,
+                study.jobs,
+                started.elapsed().as_secs_f64(),
+                simulated.as_secs_f64(),
+                paths.len(),
+                out.display()
+            );
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.command {
+        Command::Study {
+            config,
+            duration,
+            cases,
+            conditions,
+            controllers,
+            jobs,
+            no_figures,
+            out,
+        } => study(
+            config.as_deref(),
+            duration,
+            cases,
+            &conditions,
+            &controllers,
+            jobs,
+            no_figures,
+            &out,
+        ),
         Command::Run {
             bus,
             config,
