@@ -283,8 +283,25 @@ fn render(
     encode_png(file, &rgb)
 }
 
-/// Encodes an RGB buffer of [`WIDTH`]×[`HEIGHT`] pixels.
+/// Encodes an RGB buffer of [`WIDTH`]×[`HEIGHT`] pixels, quickly.
 fn encode_png(file: &'static str, rgb: &[u8]) -> Result<Vec<u8>, FiguresError> {
+    // Plots are mostly flat colour: fast deflate compresses them nearly as well as the default
+    // level at a fraction of the time.
+    encode_png_with(file, rgb, png::Compression::Fast, png::FilterType::Sub)
+}
+
+/// Encodes an RGB buffer of [`WIDTH`]×[`HEIGHT`] pixels about three times smaller than
+/// [`encode_png`], for figures that are committed with the documentation.
+fn encode_png_small(file: &'static str, rgb: &[u8]) -> Result<Vec<u8>, FiguresError> {
+    encode_png_with(file, rgb, png::Compression::Best, png::FilterType::Paeth)
+}
+
+fn encode_png_with(
+    file: &'static str,
+    rgb: &[u8],
+    compression: png::Compression,
+    filter: png::FilterType,
+) -> Result<Vec<u8>, FiguresError> {
     let encode_err = |e: png::EncodingError| FiguresError::Encode {
         file,
         message: e.to_string(),
@@ -293,10 +310,8 @@ fn encode_png(file: &'static str, rgb: &[u8]) -> Result<Vec<u8>, FiguresError> {
     let mut encoder = png::Encoder::new(&mut out, WIDTH, HEIGHT);
     encoder.set_color(png::ColorType::Rgb);
     encoder.set_depth(png::BitDepth::Eight);
-    // Plots are mostly flat colour: fast deflate compresses them nearly as well as the default
-    // level at a fraction of the time.
-    encoder.set_compression(png::Compression::Fast);
-    encoder.set_filter(png::FilterType::Sub);
+    encoder.set_compression(compression);
+    encoder.set_filter(filter);
     let mut writer = encoder.write_header().map_err(encode_err)?;
     writer.write_image_data(rgb).map_err(encode_err)?;
     writer.finish().map_err(encode_err)?;
@@ -632,7 +647,7 @@ pub fn write_bar_chart(
         draw_bars(&root, heading, y_desc, groups, series).map_err(draw_err)?;
         root.present().map_err(draw_err)?;
     }
-    let png = encode_png(file, &rgb)?;
+    let png = encode_png_small(file, &rgb)?;
     std::fs::write(path, png).map_err(|source| FiguresError::Io {
         path: path.to_path_buf(),
         source,
@@ -764,7 +779,7 @@ pub fn write_overlay(
         draw_time_panels(&root, heading, range, &panels).map_err(draw_err)?;
         root.present().map_err(draw_err)?;
     }
-    let png = encode_png(file, &rgb)?;
+    let png = encode_png_small(file, &rgb)?;
     std::fs::write(path, png).map_err(|source| FiguresError::Io {
         path: path.to_path_buf(),
         source,
