@@ -10,7 +10,6 @@ use crate::controller::{ControlOutput, Measurement};
 use crate::kinematics::{pose_error, velocity_law, RefSample};
 use crate::law::TrackingLaw;
 use crate::model::{Model, Torques};
-use crate::observer::Estimate;
 use crate::smc::WheelTorques;
 
 /// Weights of the quadratic cost ∫ zᵀQz + uᵀRu dt, diagonal, per channel.
@@ -123,14 +122,11 @@ impl TrackingLaw for Lqr {
         ControlOutput {
             error,
             command,
-            // v̇_c, σ, s and D̂ belong to the sliding-mode scheme; the LQR has none.
-            vc_dot: 0.0,
-            sigma: 0.0,
-            s: 0.0,
             demanded: Torques { c_theta, c_delta },
             wheels,
             applied: wheels.applied(),
-            estimate: Estimate::default(),
+            // v̇_c, σ, s and D̂ belong to the sliding-mode scheme: left at 0.
+            ..ControlOutput::default()
         }
     }
 

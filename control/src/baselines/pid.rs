@@ -7,7 +7,6 @@ use crate::controller::{ControlOutput, Measurement};
 use crate::kinematics::{pose_error, velocity_law, RefSample};
 use crate::law::TrackingLaw;
 use crate::model::Torques;
-use crate::observer::Estimate;
 use crate::smc::WheelTorques;
 
 /// Gains of the cascade.
@@ -106,14 +105,11 @@ impl TrackingLaw for Pid {
         ControlOutput {
             error,
             command,
-            // v̇_c, σ, s and D̂ belong to the sliding-mode scheme; the cascade has none.
-            vc_dot: 0.0,
-            sigma: 0.0,
-            s: 0.0,
             demanded: Torques { c_theta, c_delta },
             wheels,
             applied: wheels.applied(),
-            estimate: Estimate::default(),
+            // v̇_c, σ, s and D̂ belong to the sliding-mode scheme: left at 0.
+            ..ControlOutput::default()
         }
     }
 
