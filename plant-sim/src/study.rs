@@ -555,17 +555,18 @@ fn describe(c: &Condition) -> String {
     }
     for (name, scale) in [("Mp", c.mp_scale), ("L", c.l_scale)] {
         if scale != 1.0 {
-            parts.push(format!("model {name} {:+.0} %", (scale - 1.0) * 100.0));
+            parts.push(format!("controller's {name} {:+.0} %", (scale - 1.0) * 100.0));
         }
     }
     if c.noise {
         parts.push("sensor noise".to_string());
     }
     if c.latency > 0 {
-        parts.push(format!("latency {} period(s)", c.latency));
+        let unit = if c.latency == 1 { "period" } else { "periods" };
+        parts.push(format!("measurement latency {} {unit}", c.latency));
     }
     if c.switching != Switching::Sign {
-        parts.push(format!("{:?}", c.switching).to_lowercase());
+        parts.push(format!("`{:?}` switching", c.switching).to_lowercase());
     }
     if parts.is_empty() {
         "the paper's §IV".to_string()
