@@ -555,7 +555,10 @@ fn describe(c: &Condition) -> String {
     }
     for (name, scale) in [("Mp", c.mp_scale), ("L", c.l_scale)] {
         if scale != 1.0 {
-            parts.push(format!("controller's {name} {:+.0} %", (scale - 1.0) * 100.0));
+            parts.push(format!(
+                "controller's {name} {:+.0} %",
+                (scale - 1.0) * 100.0
+            ));
         }
     }
     if c.noise {
