@@ -63,6 +63,34 @@ pub enum Switching {
     Tanh,
 }
 
+/// The sliding surface of the pitch–translation channel.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Surface {
+    /// σ = (ẋ − v_c) + λ3(θ̇ + λ2θ) of (31), as in the paper.
+    #[default]
+    Paper,
+    /// σ = (ẋ − v_c) + λ3(θ̇ + λ2(θ − θ*)), θ* the pitch that holds the commanded speed against
+    /// the estimated disturbances (docs/compensated-surface.md).
+    Compensated,
+}
+
+impl Surface {
+    pub fn name(self) -> &'static str {
+        match self {
+            Surface::Paper => "paper",
+            Surface::Compensated => "compensated",
+        }
+    }
+}
+
+/// Default bound on |θ*| of the compensated surface, rad (docs/compensated-surface.md §5).
+pub const THETA_STAR_MAX_RAD: f64 = 0.25;
+
+fn default_theta_star_max() -> f64 {
+    THETA_STAR_MAX_RAD
+}
+
 /// Gains of the velocity law (17), the observer (23) and the sliding-mode laws (33), (39).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -93,6 +121,12 @@ pub struct Gains {
     /// Cut-off of the first-order low-pass on the backward difference v̇_c, Hz; absent = none.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub vc_dot_cutoff_hz: Option<f64>,
+    /// Sliding surface: `paper` (31) or `compensated`; absent = `paper`.
+    #[serde(default)]
+    pub surface: Surface,
+    /// Bound on |θ*| of the compensated surface, rad (ignored by `paper`).
+    #[serde(default = "default_theta_star_max")]
+    pub theta_star_max_rad: f64,
 }
 
 impl Gains {
@@ -108,6 +142,7 @@ impl Gains {
             ("k3", self.k3),
             ("k4", self.k4),
             ("boundary_layer", self.boundary_layer),
+            ("theta_star_max_rad", self.theta_star_max_rad),
         ];
         for (name, value) in scalars {
             positive(section, name, value)?;
@@ -235,6 +270,17 @@ impl ControlConfig {
         positive("", "rate_hz", file.rate_hz)?;
         file.controller.validate("controller")?;
         file.limits.validate("limits")?;
+        // A lean the controller aims for must stay inside what counts as upright.
+        if file.controller.theta_star_max_rad >= file.limits.tilt_rad {
+            return Err(invalid(
+                "controller",
+                "theta_star_max_rad",
+                format!(
+                    "must be below limits.tilt_rad = {} (got {})",
+                    file.limits.tilt_rad, file.controller.theta_star_max_rad
+                ),
+            ));
+        }
         Ok(Self {
             robot,
             rate_hz: file.rate_hz,
@@ -296,6 +342,58 @@ mod tests {
         assert_eq!(cfg.gains.l2, [10.0, 5.0, 15.0]);
         assert_eq!(cfg.robot.mp, 4.0);
         assert_eq!(cfg.gains.switching, Switching::Sign);
+        assert_eq!(cfg.gains.surface, Surface::Paper);
+        assert_eq!(cfg.gains.theta_star_max_rad, THETA_STAR_MAX_RAD);
+    }
+
+    #[test]
+    fn surface_defaults_to_the_papers_and_a_bad_value_is_named() {
+        let line = "surface = \"paper\"";
+        assert!(PAPER_TOML.contains(line));
+        let cfg = parse(&PAPER_TOML.replace(line, ""), ROBOT_TOML).unwrap();
+        assert_eq!(cfg.gains.surface, Surface::Paper);
+        let text = PAPER_TOML.replace(line, "surface = \"compensated\"");
+        let cfg = parse(&text, ROBOT_TOML).unwrap();
+        assert_eq!(cfg.gains.surface, Surface::Compensated);
+
+        for bad in [
+            "surface = \"compensating\"",
+            "surface = 1",
+            "surface = \"Paper\"",
+        ] {
+            let msg = message(parse(&PAPER_TOML.replace(line, bad), ROBOT_TOML));
+            assert!(msg.contains("surface"), "{bad}: {msg}");
+        }
+        let msg = message(parse(
+            &PAPER_TOML.replace(line, "surface = \"compensating\""),
+            ROBOT_TOML,
+        ));
+        assert!(
+            msg.contains("compensating") && msg.contains("expected `paper` or `compensated`"),
+            "{msg}"
+        );
+    }
+
+    #[test]
+    fn theta_star_bound_is_positive_and_inside_the_tilt_limit() {
+        let with = |value: &str| {
+            PAPER_TOML.replace(
+                "surface = \"paper\"",
+                &format!("surface = \"compensated\"\ntheta_star_max_rad = {value}"),
+            )
+        };
+        let cfg = parse(&with("0.1"), ROBOT_TOML).unwrap();
+        assert_eq!(cfg.gains.theta_star_max_rad, 0.1);
+        let msg = message(parse(&with("-0.1"), ROBOT_TOML));
+        assert!(
+            msg.starts_with("controller.theta_star_max_rad must be > 0"),
+            "{msg}"
+        );
+        let msg = message(parse(&with("1.2"), ROBOT_TOML));
+        assert!(
+            msg.starts_with("controller.theta_star_max_rad must be below limits.tilt_rad = 1.2"),
+            "{msg}"
+        );
     }
 
     #[test]

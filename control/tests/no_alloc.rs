@@ -3,7 +3,7 @@
 use control::baselines::{Lqr, LqrWeights, Pid, PidGains};
 use control::config::paper_defaults;
 use control::sim::{SensorNoise, Sensors};
-use control::{Controller, Measurement, Model, Pose, Reference, TrackingLaw};
+use control::{Controller, Measurement, Model, Pose, Reference, Surface, TrackingLaw};
 
 #[global_allocator]
 static ALLOC: alloc_count::Counting = alloc_count::Counting;
@@ -21,7 +21,14 @@ fn the_counter_sees_an_allocation() {
 
 #[test]
 fn controller_step_and_reference_advance_allocate_nothing() {
-    let cfg = paper_defaults();
+    for surface in [Surface::Paper, Surface::Compensated] {
+        steps_allocate_nothing(surface);
+    }
+}
+
+fn steps_allocate_nothing(surface: Surface) {
+    let mut cfg = paper_defaults();
+    cfg.gains.surface = surface;
     let mut controller = Controller::from_config(&cfg);
     let mut reference = Reference::paper_circle();
     let mut m = Measurement {
@@ -31,6 +38,7 @@ fn controller_step_and_reference_advance_allocate_nothing() {
         theta_dot: -0.1,
         omega: 0.05,
     };
+    let mut theta_star_moved = false;
     let n = allocations_during(|| {
         for k in 0..10_000 {
             let r = reference.sample();
@@ -38,10 +46,13 @@ fn controller_step_and_reference_advance_allocate_nothing() {
             m.theta = 0.02 * (k as f64 * 1e-3).sin();
             m.v += 1e-4 * out.applied.c_theta;
             reference.advance(cfg.period());
+            theta_star_moved |= out.theta_star != 0.0;
             std::hint::black_box(out);
         }
     });
-    assert_eq!(n, 0, "the control step allocated {n} times");
+    assert_eq!(n, 0, "the {surface:?} control step allocated {n} times");
+    // The compensated steps did compute θ* (the measurements read as a disturbance).
+    assert_eq!(theta_star_moved, surface == Surface::Compensated);
 }
 
 #[test]

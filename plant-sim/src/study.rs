@@ -12,8 +12,9 @@ use std::sync::Mutex;
 
 use control::baselines::{Lqr, LqrWeights, Pid, PidGains, RiccatiError};
 use control::sim::{run_to_end, OfflineSim, SensorError, SensorNoise, Sensors};
-use control::{ControlConfig, Controller, Disturbance, Metrics, Model, Switching, TraceRow};
+use control::{ControlConfig, Controller, Disturbance, Gains, Metrics, Model, Surface};
 use control::{RobotParams, TrackingLaw};
+use control::{Switching, TraceRow};
 use serde::Serialize;
 use thiserror::Error;
 
@@ -72,8 +73,19 @@ pub struct ControllerSpec {
 /// Builds a controller from the configuration and the controller's model.
 type BuildFn = fn(&ControlConfig, Model) -> Result<Box<dyn TrackingLaw + Send>, RiccatiError>;
 
-fn smc(cfg: &ControlConfig, model: Model, observer: bool) -> Box<dyn TrackingLaw + Send> {
-    Box::new(Controller::new(model, cfg.gains, cfg.limits, cfg.period()).with_observer(observer))
+/// The sliding-mode controller on `surface`, with or without the observer, whatever surface the
+/// configuration names.
+fn smc(
+    cfg: &ControlConfig,
+    model: Model,
+    surface: Surface,
+    observer: bool,
+) -> Box<dyn TrackingLaw + Send> {
+    let gains = Gains {
+        surface,
+        ..cfg.gains
+    };
+    Box::new(Controller::new(model, gains, cfg.limits, cfg.period()).with_observer(observer))
 }
 
 /// The compared controllers, in table order. Another variant is one more entry.
@@ -82,13 +94,19 @@ pub const CONTROLLERS: &[ControllerSpec] = &[
         name: "smc-ndo",
         label: "paper SMC+NDO",
         uses_switching: true,
-        build: |cfg, model| Ok(smc(cfg, model, true)),
+        build: |cfg, model| Ok(smc(cfg, model, Surface::Paper, true)),
+    },
+    ControllerSpec {
+        name: "smc-ndo-comp",
+        label: "compensated SMC+NDO",
+        uses_switching: true,
+        build: |cfg, model| Ok(smc(cfg, model, Surface::Compensated, true)),
     },
     ControllerSpec {
         name: "smc",
         label: "SMC alone",
         uses_switching: true,
-        build: |cfg, model| Ok(smc(cfg, model, false)),
+        build: |cfg, model| Ok(smc(cfg, model, Surface::Paper, false)),
     },
     ControllerSpec {
         name: "lqr",

@@ -1,4 +1,4 @@
-//! `balanced-sim study` as a user runs it, on a tiny grid: files, their shape, and a comparison
+//! `balanced-sim study` as a user runs it, on a tiny grid: files, their shape, and the comparisons
 //! the study exists to make.
 
 use std::path::{Path, PathBuf};
@@ -55,11 +55,11 @@ const TINY: &[&str] = &[
     "--conditions",
     "dist-x3",
     "--controllers",
-    "smc-ndo,smc",
+    "smc-ndo,smc,smc-ndo-comp",
 ];
 
 #[test]
-fn a_tiny_study_writes_its_table_and_figure_and_the_observer_shows() {
+fn a_tiny_study_writes_its_table_and_figure_and_the_observer_and_surface_show() {
     let dir = out_dir("tiny");
     let out = study(TINY, &dir);
     assert!(
@@ -82,7 +82,8 @@ fn a_tiny_study_writes_its_table_and_figure_and_the_observer_shows() {
         cells,
         [
             ("circle", "dist-x3", "smc-ndo"),
-            ("circle", "dist-x3", "smc")
+            ("circle", "dist-x3", "smc"),
+            ("circle", "dist-x3", "smc-ndo-comp"),
         ]
     );
     for r in &rows {
@@ -103,7 +104,7 @@ fn a_tiny_study_writes_its_table_and_figure_and_the_observer_shows() {
     // At three times the paper's disturbance d1 + λ3·d2 outgrows the switching gain k2 = 1:
     // without D̂ the lateral error grows. Were the observer flag lost in the wiring, the two
     // rows would be identical.
-    let (with, without) = (&rows[0], &rows[1]);
+    let (with, without, compensated) = (&rows[0], &rows[1], &rows[2]);
     assert!(
         num(without, "y_e_rms_last10") > 1.05 * num(with, "y_e_rms_last10"),
         "y_e RMS {} without the observer, {} with",
@@ -111,10 +112,20 @@ fn a_tiny_study_writes_its_table_and_figure_and_the_observer_shows() {
         with["y_e_rms_last10"]
     );
 
+    // The compensated surface slides to the lean that holds the commanded speed against D̂, so
+    // the along-track residual of the paper's surface goes; were the surface lost in the
+    // wiring, the first and third rows would be identical.
+    assert!(
+        num(compensated, "x_e_rms_last10") < 0.5 * num(with, "x_e_rms_last10"),
+        "x_e RMS {} compensated, {} paper",
+        compensated["x_e_rms_last10"],
+        with["x_e_rms_last10"]
+    );
+
     let md = std::fs::read_to_string(dir.join("study.md")).unwrap();
     assert!(md.contains("### Case circle — x_e RMS (m)"), "{md}");
     assert!(
-        md.contains("| condition | paper SMC+NDO | SMC alone |"),
+        md.contains("| condition | paper SMC+NDO | SMC alone | compensated SMC+NDO |"),
         "{md}"
     );
     let x_e_table = md.split("### Case circle — x_e RMS (m)").nth(1).unwrap();
@@ -123,9 +134,10 @@ fn a_tiny_study_writes_its_table_and_figure_and_the_observer_shows() {
         .find(|l| l.starts_with("| dist-x3 |"))
         .unwrap();
     let expected = format!(
-        "| dist-x3 | {:.4} | {:.4} |",
+        "| dist-x3 | {:.4} | {:.4} | {:.4} |",
         num(with, "x_e_rms_last10"),
-        num(without, "x_e_rms_last10")
+        num(without, "x_e_rms_last10"),
+        num(compensated, "x_e_rms_last10")
     );
     assert_eq!(line, expected);
 
@@ -159,7 +171,10 @@ fn unknown_names_and_empty_selections_exit_2_with_a_reason() {
     for (args, needles) in [
         (
             vec!["--controllers", "smc-ndo,mpc"],
-            vec!["unknown controller `mpc`", "smc-ndo, smc, lqr, pid"],
+            vec![
+                "unknown controller `mpc`",
+                "smc-ndo, smc-ndo-comp, smc, lqr, pid",
+            ],
         ),
         (
             vec!["--conditions", "windy"],
