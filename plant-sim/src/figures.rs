@@ -672,7 +672,8 @@ fn draw_bars<DB: DrawingBackend>(
             _ => None,
         })
         .fold(0.0, f64::max);
-    let y1 = if top > 0.0 { 1.12 * top } else { 1.0 };
+    // Head-room above the tallest bar for the legend and the crosses of fallen runs.
+    let y1 = if top > 0.0 { 1.4 * top } else { 1.0 };
     let n = groups.len().max(1);
     let mut chart = ChartBuilder::on(&body)
         .margin(8)
