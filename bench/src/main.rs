@@ -54,6 +54,10 @@ struct Cli {
     /// /dev/cpu_dma_latency while they run (cyclictest's default is 0), or `off` for neither.
     #[arg(long, default_value = "0", value_parser = parse_pm_qos)]
     pm_qos_us: PmQos,
+    /// The daemon holds no PM QoS request even when cyclictest does: what the daemon measured
+    /// before it held one.
+    #[arg(long)]
+    daemon_without_pm_qos: bool,
     /// Extra `[rt]` lines for the daemon's configuration, e.g. `cpu_dma_latency_us = 0`.
     #[arg(long = "daemon-rt", value_name = "LINE")]
     daemon_rt: Vec<String>,
@@ -217,12 +221,12 @@ fn write_config(
 
 /// Replaces `key = …` lines of a configuration; counts what it replaced.
 fn replacing<'a>(
-    pairs: &'a [(&'a str, String)],
+    pairs: &'a [(String, String)],
     hits: &'a std::cell::RefCell<Vec<&'a str>>,
 ) -> impl Fn(&str) -> Option<String> + 'a {
     move |line| {
         let key = line.split('=').next()?.trim();
-        let (k, v) = pairs.iter().find(|(k, _)| *k == key)?;
+        let (k, v) = pairs.iter().find(|(k, _)| k == key)?;
         hits.borrow_mut().push(k);
         Some(format!("{k} = {v}"))
     }
@@ -236,31 +240,49 @@ fn daemon_run(ctx: &Context_, label: &str, clients: usize) -> Result<DaemonRun> 
     std::fs::copy(ctx.configs.join("robot.toml"), dir.join("robot.toml"))
         .context("copying robot.toml")?;
     let quoted = format!("\"{prefix}\"");
-    let mut rt_extra = String::new();
-    if let Some(us) = cli.pm_qos_us.0 {
-        writeln!(rt_extra, "cpu_dma_latency_us = {us}")?;
+    // `[rt]` settings: replace the file's line where it has one, else add one after require_rt.
+    let mut rt: Vec<(String, String)> = Vec::new();
+    if let (Some(us), false) = (cli.pm_qos_us.0, cli.daemon_without_pm_qos) {
+        rt.push(("cpu_dma_latency_us".into(), us.to_string()));
     }
     for line in &cli.daemon_rt {
-        writeln!(rt_extra, "{line}")?;
+        let (k, v) = line
+            .split_once('=')
+            .with_context(|| format!("--daemon-rt {line:?}: expected KEY = VALUE"))?;
+        rt.push((k.trim().to_string(), v.trim().to_string()));
     }
-    let daemon_pairs = [
-        ("prefix", quoted.clone()),
-        ("priority", cli.priority.to_string()),
-        ("cpu", cli.cpu.to_string()),
+    let template = std::fs::read_to_string(ctx.configs.join("paper.toml"))
+        .with_context(|| format!("{}", ctx.configs.join("paper.toml").display()))?;
+    let present: Vec<&str> = template
+        .lines()
+        .filter_map(|l| l.split_once('=').map(|(k, _)| k.trim()))
+        .collect();
+    let mut require_rt = "true".to_string();
+    for (k, v) in rt.iter().filter(|(k, _)| !present.contains(&k.as_str())) {
+        write!(require_rt, "\n{k} = {v}")?;
+    }
+    let mut daemon_pairs: Vec<(String, String)> = vec![
+        ("prefix".into(), quoted.clone()),
+        ("priority".into(), cli.priority.to_string()),
+        ("cpu".into(), cli.cpu.to_string()),
         // A daemon that cannot get SCHED_FIFO would measure something else: refuse instead.
-        ("require_rt", format!("true\n{rt_extra}")),
-        ("rate_hz", f64::from(cli.rate_hz).to_string()),
+        ("require_rt".into(), require_rt),
+        ("rate_hz".into(), f64::from(cli.rate_hz).to_string()),
     ];
+    daemon_pairs.extend(
+        rt.into_iter()
+            .filter(|(k, _)| present.contains(&k.as_str())),
+    );
     let hits = std::cell::RefCell::new(Vec::new());
     let daemon_cfg = write_config(ctx, &dir, "paper.toml", replacing(&daemon_pairs, &hits))?;
     for (k, _) in &daemon_pairs {
-        if !hits.borrow().contains(k) {
+        if !hits.borrow().contains(&k.as_str()) {
             bail!("paper.toml has no `{k} =` line to set");
         }
     }
-    let sim_pairs = [
-        ("prefix", quoted),
-        ("rate_hz", f64::from(cli.rate_hz).to_string()),
+    let sim_pairs = vec![
+        ("prefix".to_string(), quoted),
+        ("rate_hz".to_string(), f64::from(cli.rate_hz).to_string()),
     ];
     let sim_hits = std::cell::RefCell::new(Vec::new());
     let sim_cfg = write_config(ctx, &dir, "sim.toml", replacing(&sim_pairs, &sim_hits))?;
@@ -542,9 +564,11 @@ fn measure(ctx: &Context_) -> Result<()> {
         cli.rate_hz,
         cli.priority,
         cli.cpu,
-        cli.pm_qos_us
-            .0
-            .map_or("off".to_string(), |us| format!("{us} µs")),
+        match (cli.pm_qos_us.0, cli.daemon_without_pm_qos) {
+            (None, _) => "off".to_string(),
+            (Some(us), false) => format!("{us} µs"),
+            (Some(us), true) => format!("{us} µs for cyclictest only"),
+        },
         pm_qos
             .as_deref()
             .map_or(String::new(), |q| format!(" (cyclictest: {q})")),

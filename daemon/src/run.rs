@@ -313,10 +313,11 @@ pub fn run(cfg: DaemonConfig, bus_override: Option<BusSpec>) -> Result<()> {
     let us = |ns: Option<u64>| ns.map_or(f64::NAN, |ns| ns as f64 * 1e-3);
     let summary = |d: &crate::loop_stats::DurationStats| {
         format!(
-            "min {:.1} / mean {:.1} / p99 < {:.0} / max {:.1} us",
+            "min {:.1} / mean {:.1} / p99 <= {:.1} / p99.9 <= {:.1} / max {:.1} us",
             us(d.min()),
             d.mean_ns().map_or(f64::NAN, |m| m * 1e-3),
             us(d.quantile_ns(0.99)),
+            us(d.quantile_ns(0.999)),
             us(d.max())
         )
     };

@@ -16,6 +16,10 @@ use ipc_types::Mode;
 
 struct Case {
     name: &'static str,
+    /// The simulator's scenario.
+    scenario: &'static str,
+    /// `controller.surface` of the daemon's configuration.
+    surface: &'static str,
     reference: &'static str,
     max_theta: f64,
     x_e: f64,
@@ -25,6 +29,8 @@ struct Case {
 
 const LINE: Case = Case {
     name: "line",
+    scenario: "line",
+    surface: "paper",
     reference: "kind = \"line\"\nv = 0.2\nomega = 0.0\nstart = [0.28, 0.52, 0.0]",
     max_theta: 0.112,
     x_e: 0.105,
@@ -34,11 +40,26 @@ const LINE: Case = Case {
 
 const CIRCLE: Case = Case {
     name: "circle",
+    scenario: "circle",
+    surface: "paper",
     reference: "kind = \"circle\"\nv = 0.2\nomega = 0.1\nstart = [0.5, -0.2, 1.0471975511965976]",
     max_theta: 0.122,
     x_e: 0.105,
     y_e: 0.024,
     delta_e: 0.013,
+};
+
+/// The circle with the compensated surface (docs/compensated-surface.md), run by the daemon:
+/// offline max |θ| 0.137 rad, x_e RMS 0.018 m, y_e 0.003 m, δ_e 0.002 rad.
+const CIRCLE_COMPENSATED: Case = Case {
+    name: "circle-compensated",
+    scenario: "circle",
+    surface: "compensated",
+    max_theta: 0.137,
+    x_e: 0.018,
+    y_e: 0.005,
+    delta_e: 0.005,
+    ..CIRCLE
 };
 
 const CIRCLE_REFERENCE: &str =
@@ -53,8 +74,14 @@ fn run_case(case: &Case) -> Tracking {
     } = System::start(
         case.name,
         None,
-        case.name,
-        &[(CIRCLE_REFERENCE, case.reference.to_string())],
+        case.scenario,
+        &[
+            (CIRCLE_REFERENCE, case.reference.to_string()),
+            (
+                "surface = \"paper\"",
+                format!("surface = \"{}\"", case.surface),
+            ),
+        ],
         &[],
     );
     let collector = Collector::start(&name, Duration::from_secs(20));
@@ -140,4 +167,16 @@ fn both_paper_cases_balance_and_track_in_real_time() {
     let line = line.join().expect("the line case");
     check(&LINE, &line);
     check(&CIRCLE, &circle);
+}
+
+#[test]
+fn the_daemon_runs_the_compensated_surface_and_x_e_vanishes() {
+    let t = run_case(&CIRCLE_COMPENSATED);
+    check(&CIRCLE_COMPENSATED, &t);
+    // The point of the surface: a fifth of the paper's along-track residual (0.105 m), or less.
+    assert!(
+        t.x_e_rms_last10 < 0.105 / 5.0,
+        "x_e RMS {:.4}",
+        t.x_e_rms_last10
+    );
 }
