@@ -9,8 +9,7 @@ use crate::config::{Gains, Limits};
 use crate::controller::{ControlOutput, Measurement};
 use crate::kinematics::{pose_error, velocity_law, RefSample};
 use crate::law::TrackingLaw;
-use crate::model::{Model, Torques};
-use crate::smc::WheelTorques;
+use crate::model::Model;
 
 /// Weights of the quadratic cost ∫ zᵀQz + uᵀRu dt, diagonal, per channel.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -118,16 +117,7 @@ impl TrackingLaw for Lqr {
         let k = &self.k_pitch;
         let c_theta = -(k[0] * (m.v - command.v_c) + k[1] * m.theta + k[2] * m.theta_dot);
         let c_delta = -self.k_yaw * (m.omega - command.omega_c);
-        let wheels = WheelTorques::split(c_theta, c_delta, self.limit);
-        ControlOutput {
-            error,
-            command,
-            demanded: Torques { c_theta, c_delta },
-            wheels,
-            applied: wheels.applied(),
-            // v̇_c, σ, s and D̂ belong to the sliding-mode scheme: left at 0.
-            ..ControlOutput::default()
-        }
+        super::output(error, command, c_theta, c_delta, self.limit)
     }
 
     fn period(&self) -> f64 {

@@ -10,3 +10,28 @@ pub mod riccati;
 pub use lqr::{Lqr, LqrWeights};
 pub use pid::{Pid, PidGains};
 pub use riccati::RiccatiError;
+
+use crate::controller::ControlOutput;
+use crate::kinematics::{PoseError, VelocityCommand};
+use crate::model::Torques;
+use crate::smc::WheelTorques;
+
+/// The output of a baseline: (Cθ, Cδ) split over the wheels within `limit`. v̇_c, σ, s and D̂
+/// belong to the sliding-mode scheme and are left at 0.
+fn output(
+    error: PoseError,
+    command: VelocityCommand,
+    c_theta: f64,
+    c_delta: f64,
+    limit: f64,
+) -> ControlOutput {
+    let wheels = WheelTorques::split(c_theta, c_delta, limit);
+    ControlOutput {
+        error,
+        command,
+        demanded: Torques { c_theta, c_delta },
+        wheels,
+        applied: wheels.applied(),
+        ..ControlOutput::default()
+    }
+}

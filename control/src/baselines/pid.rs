@@ -6,8 +6,6 @@ use crate::config::{Gains, Limits};
 use crate::controller::{ControlOutput, Measurement};
 use crate::kinematics::{pose_error, velocity_law, RefSample};
 use crate::law::TrackingLaw;
-use crate::model::Torques;
-use crate::smc::WheelTorques;
 
 /// Gains of the cascade.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -101,16 +99,7 @@ impl TrackingLaw for Pid {
         let i_omega = self.integrate(2, e_omega, p.ki_omega, self.limit);
         let c_delta = p.kp_omega * e_omega + i_omega;
 
-        let wheels = WheelTorques::split(c_theta, c_delta, self.limit);
-        ControlOutput {
-            error,
-            command,
-            demanded: Torques { c_theta, c_delta },
-            wheels,
-            applied: wheels.applied(),
-            // v̇_c, σ, s and D̂ belong to the sliding-mode scheme: left at 0.
-            ..ControlOutput::default()
-        }
+        super::output(error, command, c_theta, c_delta, self.limit)
     }
 
     fn period(&self) -> f64 {
