@@ -176,7 +176,7 @@ impl Drop for Proc {
     }
 }
 
-struct Context_ {
+struct Harness {
     cli: Cli,
     bins: PathBuf,
     configs: PathBuf,
@@ -189,7 +189,7 @@ struct DaemonRun {
     agreement: Agreement,
 }
 
-fn binary(ctx: &Context_, name: &str) -> Result<PathBuf> {
+fn binary(ctx: &Harness, name: &str) -> Result<PathBuf> {
     let path = ctx.bins.join(name);
     if !path.is_file() {
         bail!(
@@ -202,7 +202,7 @@ fn binary(ctx: &Context_, name: &str) -> Result<PathBuf> {
 
 /// Writes `file` from the configuration directory into `dir`, with `edit` applied line by line.
 fn write_config(
-    ctx: &Context_,
+    ctx: &Harness,
     dir: &Path,
     file: &str,
     edit: impl Fn(&str) -> Option<String>,
@@ -232,7 +232,7 @@ fn replacing<'a>(
     }
 }
 
-fn daemon_run(ctx: &Context_, label: &str, clients: usize) -> Result<DaemonRun> {
+fn daemon_run(ctx: &Harness, label: &str, clients: usize) -> Result<DaemonRun> {
     let cli = &ctx.cli;
     let prefix = format!("lat{}-{label}", std::process::id());
     let dir = ctx.scratch.join(label);
@@ -462,7 +462,7 @@ fn main() -> Result<()> {
         None => std::env::temp_dir().join(format!("balanced-latency-{}", std::process::id())),
     };
     std::fs::create_dir_all(&scratch)?;
-    let ctx = Context_ {
+    let ctx = Harness {
         cli,
         bins,
         configs,
@@ -475,7 +475,7 @@ fn main() -> Result<()> {
     result
 }
 
-fn measure(ctx: &Context_) -> Result<()> {
+fn measure(ctx: &Harness) -> Result<()> {
     let cli = &ctx.cli;
     let period_ns = 1_000_000_000 / u64::from(cli.rate_hz);
     let cyclictest = CyclictestRun {

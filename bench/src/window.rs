@@ -8,8 +8,8 @@ use std::time::{Duration, Instant};
 
 use ipc_types::services::{node, subscribe};
 use ipc_types::{
-    histogram_bucket, histogram_quantile_ns, LatencySummary, LoopStatsSample, Mode, ServiceNames,
-    StateSample, HISTOGRAM_BUCKETS, NO_SENSOR_FRAME,
+    histogram_bucket, histogram_rank_bucket, LoopStatsSample, Mode, ServiceNames, StateSample,
+    HISTOGRAM_BUCKETS, NO_SENSOR_FRAME,
 };
 use serde::Serialize;
 use thiserror::Error;
@@ -338,7 +338,7 @@ impl Window {
             metrics: Vec::new(),
         };
         for (name, a, b, exact) in metrics {
-            let published = histogram_difference(a, b).ok_or(WindowError::Backwards {
+            let published = b.since(a).ok_or(WindowError::Backwards {
                 start: self.start.cycles,
                 end: self.end.cycles,
             })?;
@@ -350,20 +350,21 @@ impl Window {
                 .iter()
                 .filter_map(|&(label, q)| {
                     let exact_ns = exact.quantile(q)?;
-                    let published_ns = histogram_quantile_ns(&published, b.max_ns, q)?;
+                    let published_ns = published.quantile_ns(q)?;
                     Some(QuantileCheck {
                         label,
                         exact_ns,
                         published_ns,
-                        same_bucket: rank_bucket(&published, q) == Some(histogram_bucket(exact_ns)),
+                        same_bucket: histogram_rank_bucket(&published.histogram, q)
+                            == Some(histogram_bucket(exact_ns)),
                     })
                 })
                 .collect();
             out.metrics.push(MetricAgreement {
                 name,
-                published_count: published.iter().sum(),
+                published_count: published.count,
                 sampled_count: exact.len() as u64,
-                histograms_identical: published == sampled,
+                histograms_identical: published.histogram == sampled,
                 published_max_ns: b.max_ns,
                 sampled_max_ns: exact.samples().last().copied().unwrap_or(0),
                 quantiles,
@@ -383,32 +384,6 @@ fn retry_until<T, E>(deadline: Instant, mut f: impl FnMut() -> Result<T, E>) -> 
         }
         std::thread::sleep(Duration::from_millis(20));
     }
-}
-
-/// `end − start`, bucket by bucket; `None` if any count decreased.
-fn histogram_difference(
-    start: &LatencySummary,
-    end: &LatencySummary,
-) -> Option<[u64; HISTOGRAM_BUCKETS]> {
-    let mut out = [0u64; HISTOGRAM_BUCKETS];
-    for (i, slot) in out.iter_mut().enumerate() {
-        *slot = end.histogram[i].checked_sub(start.histogram[i])?;
-    }
-    Some(out)
-}
-
-/// The bucket holding the sample of rank ⌈q·n⌉.
-fn rank_bucket(h: &[u64; HISTOGRAM_BUCKETS], q: f64) -> Option<usize> {
-    let n: u64 = h.iter().sum();
-    if n == 0 {
-        return None;
-    }
-    let rank = ((q.clamp(0.0, 1.0) * n as f64).ceil() as u64).clamp(1, n);
-    let mut seen = 0;
-    h.iter().position(|&c| {
-        seen += c;
-        seen >= rank
-    })
 }
 
 /// How the published statistics of one duration compare with the per-period samples.
@@ -483,11 +458,14 @@ mod tests {
         };
         for p in (0..cycles).map(period) {
             s.overruns += p.missed;
+            s.wakeup.count += 1;
+            s.compute.count += 1;
             s.wakeup.histogram[histogram_bucket(p.wake_ns)] += 1;
             s.wakeup.max_ns = s.wakeup.max_ns.max(p.wake_ns);
             s.compute.histogram[histogram_bucket(p.compute_ns)] += 1;
             s.compute.max_ns = s.compute.max_ns.max(p.compute_ns);
             if let Some(ns) = p.sense_to_act_ns {
+                s.sense_to_act.count += 1;
                 s.sense_to_act.histogram[histogram_bucket(ns)] += 1;
                 s.sense_to_act.max_ns = s.sense_to_act.max_ns.max(ns);
             }
@@ -517,6 +495,7 @@ mod tests {
     fn a_published_histogram_off_by_one_sample_disagrees() {
         let mut r = received(0..1000, &[100, 900]);
         r.stats[1].compute.histogram[histogram_bucket(4_000_000)] += 1;
+        r.stats[1].compute.count += 1;
         let a = Window::select(&r, 50).unwrap().agreement().unwrap();
         assert!(!a.holds());
         let compute = a.metrics.iter().find(|m| m.name == "compute").unwrap();

@@ -9,14 +9,9 @@ use std::marker::PhantomData;
 use std::sync::atomic::{fence, AtomicU64, Ordering};
 use std::sync::Arc;
 
+use ipc_types::HISTOGRAM_BUCKETS;
+
 use crate::rt::Tick;
-
-/// Number of histogram buckets.
-pub const BUCKETS: usize = ipc_types::HISTOGRAM_BUCKETS;
-
-/// Exclusive upper edge of each bucket, in nanoseconds; defined with the payload that carries
-/// the histogram, so publisher and readers agree.
-pub const BUCKET_UPPER_NS: [u64; BUCKETS] = ipc_types::HISTOGRAM_UPPER_NS;
 
 /// Running min / mean / max and a histogram of one duration, in nanoseconds.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -26,7 +21,7 @@ pub struct DurationStats {
     /// `u64::MAX` while empty.
     pub min_ns: u64,
     pub max_ns: u64,
-    pub buckets: [u64; BUCKETS],
+    pub buckets: [u64; HISTOGRAM_BUCKETS],
 }
 
 impl Default for DurationStats {
@@ -36,26 +31,21 @@ impl Default for DurationStats {
             sum_ns: 0,
             min_ns: u64::MAX,
             max_ns: 0,
-            buckets: [0; BUCKETS],
+            buckets: [0; HISTOGRAM_BUCKETS],
         }
     }
 }
 
 impl DurationStats {
     /// Words in the seqlock encoding.
-    pub const WORDS: usize = 4 + BUCKETS;
-
-    /// The bucket a sample falls in.
-    pub fn bucket_of(ns: u64) -> usize {
-        ipc_types::histogram_bucket(ns)
-    }
+    pub const WORDS: usize = 4 + HISTOGRAM_BUCKETS;
 
     pub fn record(&mut self, ns: u64) {
         self.count += 1;
         self.sum_ns = self.sum_ns.saturating_add(ns);
         self.min_ns = self.min_ns.min(ns);
         self.max_ns = self.max_ns.max(ns);
-        self.buckets[Self::bucket_of(ns)] += 1;
+        self.buckets[ipc_types::histogram_bucket(ns)] += 1;
     }
 
     pub fn min(&self) -> Option<u64> {
@@ -92,7 +82,7 @@ impl DurationStats {
             sum_ns: r.take(),
             min_ns: r.take(),
             max_ns: r.take(),
-            buckets: [0; BUCKETS],
+            buckets: [0; HISTOGRAM_BUCKETS],
         };
         for b in &mut s.buckets {
             *b = r.take();
@@ -396,12 +386,12 @@ mod tests {
         assert_eq!(s.max(), Some(8_000_000));
         let mean = s.mean_ns().unwrap();
         assert!((mean - (98.0 * 30e3 + 150e3 + 8e6) / 100.0).abs() < 1e-6);
-        let bucket = |ns| DurationStats::bucket_of(ns);
+        let bucket = ipc_types::histogram_bucket;
         assert_eq!(s.buckets[bucket(30_000)], 98);
         assert_eq!(s.buckets[bucket(150_000)], 1);
         assert_eq!(s.buckets[bucket(8_000_000)], 1);
         assert_eq!(s.buckets.iter().sum::<u64>(), 100);
-        let upper = |ns| BUCKET_UPPER_NS[bucket(ns)];
+        let upper = |ns| ipc_types::HISTOGRAM_UPPER_NS[bucket(ns)];
         assert_eq!(s.quantile_ns(0.5), Some(upper(30_000)));
         assert_eq!(s.quantile_ns(0.98), Some(upper(30_000)));
         assert_eq!(s.quantile_ns(0.99), Some(upper(150_000)));

@@ -16,10 +16,7 @@ use drivers::shm::CAN_ERR_BUSOFF;
 use drivers::{CanBus, CanFrame, CanId, ShmBus, ShmBusConfig};
 use iceoryx2::port::subscriber::Subscriber;
 use ipc_types::services::{node, subscribe, Svc};
-use ipc_types::{
-    Cause, EventSample, LatencySummary, LoopStatsSample, Mode, ServiceNames, StateSample,
-    HISTOGRAM_BUCKETS, HISTOGRAM_UPPER_NS,
-};
+use ipc_types::{Cause, EventSample, LoopStatsSample, Mode, ServiceNames, StateSample};
 use support::*;
 
 static SERIAL: Mutex<()> = Mutex::new(());
@@ -230,59 +227,6 @@ fn bad_frames() -> Vec<(&'static str, CanFrame)> {
     ]
 }
 
-/// Wake-up latency over the window between two cumulative snapshots.
-struct Window {
-    count: u64,
-    mean_us: f64,
-    /// Exact when the window raised the running maximum, else only bounded by its bucket.
-    max_us: String,
-    p99_below_us: f64,
-    histogram: [u64; HISTOGRAM_BUCKETS],
-}
-
-fn window(a: &LatencySummary, b: &LatencySummary) -> Window {
-    let mut histogram = [0u64; HISTOGRAM_BUCKETS];
-    for (i, h) in histogram.iter_mut().enumerate() {
-        *h = b.histogram[i] - a.histogram[i];
-    }
-    let count = b.count - a.count;
-    let sum = b.mean_ns as f64 * b.count as f64 - a.mean_ns as f64 * a.count as f64;
-    let mean_us = if count > 0 {
-        sum / count as f64 / 1e3
-    } else {
-        0.0
-    };
-    let mut cumulative = 0;
-    let mut p99 = HISTOGRAM_BUCKETS - 1;
-    for (i, h) in histogram.iter().enumerate() {
-        cumulative += h;
-        if cumulative * 100 >= count * 99 {
-            p99 = i;
-            break;
-        }
-    }
-    let edge = |i: usize| {
-        if HISTOGRAM_UPPER_NS[i] == u64::MAX {
-            f64::INFINITY
-        } else {
-            HISTOGRAM_UPPER_NS[i] as f64 / 1e3
-        }
-    };
-    let top = histogram.iter().rposition(|h| *h > 0).unwrap_or(0);
-    let max_us = if b.max_ns > a.max_ns {
-        format!("{:.0}", b.max_ns as f64 / 1e3)
-    } else {
-        format!("< {:.0}", edge(top))
-    };
-    Window {
-        count,
-        mean_us,
-        max_us,
-        p99_below_us: edge(p99),
-        histogram,
-    }
-}
-
 fn torque_rate(robot: &FakeRobot, from: Duration, to: Duration, node: u8) -> f64 {
     let n = robot
         .received()
@@ -411,8 +355,13 @@ fn a_flood_of_unrelated_traffic_leaves_the_loop_running() {
     std::thread::sleep(Duration::from_millis(300));
     let end = rig.next_stats();
 
-    let q = window(&quiet0.wakeup, &quiet1.wakeup);
-    let f = window(&flood0.wakeup, &flood1.wakeup);
+    let window = |a: &LoopStatsSample, b: &LoopStatsSample| {
+        b.wakeup
+            .since(&a.wakeup)
+            .expect("snapshots of one daemon, in order")
+    };
+    let q = window(&quiet0, &quiet1);
+    let f = window(&flood0, &flood1);
     let flood_ms = (flood_to - flood_from).as_secs_f64() * 1e3;
     println!(
         "flood: {flood_sent} frames in {flood_ms:.0} ms = {:.1} per ms (robot: ~5 per ms)",
@@ -423,18 +372,23 @@ fn a_flood_of_unrelated_traffic_leaves_the_loop_running() {
         ("flood", &f, &flood0, &flood1),
     ] {
         println!(
-            "{what}: {} wake-ups, mean {:.1} us, max {} us, p99 < {} us, overruns +{}, \
-             frames_in +{}, decode errors +{}, drops +{}, stale faults +{}\n  histogram {:?}",
+            "{what}: {} wake-ups, mean {:.1} us, p99 <= {:.1} us, max <= {:.1} us, overruns +{}, \
+             frames_in +{}, decode errors +{}, drops +{}, stale faults +{}\n  buckets (from ns, count) {:?}",
             w.count,
-            w.mean_us,
-            w.max_us,
-            w.p99_below_us,
+            w.mean_ns as f64 * 1e-3,
+            w.quantile_ns(0.99).unwrap_or(0) as f64 * 1e-3,
+            w.max_ns as f64 * 1e-3,
             b.overruns - a.overruns,
             b.frames_in - a.frames_in,
             b.decode_errors - a.decode_errors,
             b.drops - a.drops,
             b.stale_events - a.stale_events,
-            w.histogram,
+            w.histogram
+                .iter()
+                .zip(ipc_types::HISTOGRAM_LOWER_NS)
+                .filter(|(n, _)| **n > 0)
+                .map(|(n, from)| (from, *n))
+                .collect::<Vec<_>>(),
         );
     }
     let flood_decoded_errors = end.decode_errors - flood0.decode_errors;

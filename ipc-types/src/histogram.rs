@@ -60,15 +60,9 @@ pub const fn histogram_bucket(ns: u64) -> usize {
     1 + SUB * octave + sub
 }
 
-/// An upper bound on the `q`-quantile (`q` in 0..=1, clamped; NaN reads as 1) of the samples
-/// counted in `histogram` whose largest is `max_ns`: the upper edge of the bucket holding the
-/// sample of rank ⌈q·n⌉, or `max_ns` when that is smaller (always so in the last bucket).
-/// `None` when the histogram is empty.
-pub fn histogram_quantile_ns(
-    histogram: &[u64; HISTOGRAM_BUCKETS],
-    max_ns: u64,
-    q: f64,
-) -> Option<u64> {
+/// The bucket holding the sample of rank ⌈q·n⌉ (`q` in 0..=1, clamped; NaN reads as 1) of the
+/// `n` samples counted in `histogram`; `None` when it is empty.
+pub fn histogram_rank_bucket(histogram: &[u64; HISTOGRAM_BUCKETS], q: f64) -> Option<usize> {
     let count: u64 = histogram.iter().sum();
     if count == 0 {
         return None;
@@ -76,13 +70,21 @@ pub fn histogram_quantile_ns(
     let q = if q.is_nan() { 1.0 } else { q.clamp(0.0, 1.0) };
     let rank = ((q * count as f64).ceil() as u64).clamp(1, count);
     let mut seen = 0;
-    for (bucket, &n) in histogram.iter().enumerate() {
+    histogram.iter().position(|&n| {
         seen += n;
-        if seen >= rank {
-            return Some(HISTOGRAM_UPPER_NS[bucket].min(max_ns));
-        }
-    }
-    Some(max_ns)
+        seen >= rank
+    })
+}
+
+/// An upper bound on the `q`-quantile of the samples counted in `histogram` whose largest is
+/// `max_ns`: the upper edge of the bucket [`histogram_rank_bucket`] names, or `max_ns` when that
+/// is smaller (always so in the last bucket). `None` when the histogram is empty.
+pub fn histogram_quantile_ns(
+    histogram: &[u64; HISTOGRAM_BUCKETS],
+    max_ns: u64,
+    q: f64,
+) -> Option<u64> {
+    histogram_rank_bucket(histogram, q).map(|bucket| HISTOGRAM_UPPER_NS[bucket].min(max_ns))
 }
 
 #[cfg(test)]
@@ -149,6 +151,21 @@ mod tests {
         assert!(upper(30_000) > 30_000 && upper(30_000) <= 30_000 * 9 / 8);
         // A maximum below the bucket's edge is the tighter bound.
         assert_eq!(histogram_quantile_ns(&h, 8_000_001, 1.0), Some(8_000_001));
+    }
+
+    #[test]
+    fn the_rank_bucket_is_where_the_cumulative_count_reaches_the_rank() {
+        let mut h = [0u64; HISTOGRAM_BUCKETS];
+        assert_eq!(histogram_rank_bucket(&h, 0.5), None);
+        h[3] = 5;
+        h[10] = 4;
+        h[20] = 1;
+        assert_eq!(histogram_rank_bucket(&h, 0.5), Some(3));
+        assert_eq!(histogram_rank_bucket(&h, 0.51), Some(10));
+        assert_eq!(histogram_rank_bucket(&h, 0.9), Some(10));
+        assert_eq!(histogram_rank_bucket(&h, 0.91), Some(20));
+        assert_eq!(histogram_rank_bucket(&h, f64::NAN), Some(20));
+        assert_eq!(histogram_rank_bucket(&h, 0.0), Some(3));
     }
 
     #[test]

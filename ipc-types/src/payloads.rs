@@ -199,8 +199,8 @@ pub struct ObserverSample {
 }
 
 pub use crate::histogram::{
-    histogram_bucket, histogram_quantile_ns, HISTOGRAM_BUCKETS, HISTOGRAM_LOWER_NS,
-    HISTOGRAM_UPPER_NS,
+    histogram_bucket, histogram_quantile_ns, histogram_rank_bucket, HISTOGRAM_BUCKETS,
+    HISTOGRAM_LOWER_NS, HISTOGRAM_UPPER_NS,
 };
 
 /// Running min / mean / max of a duration and its histogram ([`HISTOGRAM_UPPER_NS`]).
@@ -232,6 +232,35 @@ impl LatencySummary {
     /// An upper bound on the `q`-quantile, see [`histogram_quantile_ns`]; `None` while empty.
     pub fn quantile_ns(&self, q: f64) -> Option<u64> {
         histogram_quantile_ns(&self.histogram, self.max_ns, q)
+    }
+
+    /// What was recorded between `earlier` and this later snapshot of the same running summary.
+    /// The count and the histogram are exact, the mean to the rounding of the two means;
+    /// `max_ns` is the running maximum (an upper bound of the window's, exact when the window
+    /// raised it) and `min_ns` the lower edge of the window's lowest non-empty bucket (a lower
+    /// bound). `None` when any count went down: not the same summary, or a restart between.
+    pub fn since(&self, earlier: &Self) -> Option<Self> {
+        let mut histogram = [0u64; HISTOGRAM_BUCKETS];
+        for (i, slot) in histogram.iter_mut().enumerate() {
+            *slot = self.histogram[i].checked_sub(earlier.histogram[i])?;
+        }
+        let count = self.count.checked_sub(earlier.count)?;
+        let sum =
+            self.mean_ns as f64 * self.count as f64 - earlier.mean_ns as f64 * earlier.count as f64;
+        Some(Self {
+            count,
+            min_ns: histogram
+                .iter()
+                .position(|&n| n > 0)
+                .map_or(0, |b| HISTOGRAM_LOWER_NS[b]),
+            mean_ns: if count > 0 {
+                (sum / count as f64).max(0.0).round() as u64
+            } else {
+                0
+            },
+            max_ns: if count > 0 { self.max_ns } else { 0 },
+            histogram,
+        })
     }
 }
 

@@ -119,15 +119,8 @@ pub fn write_figures(
         let handles: Vec<_> = jobs
             .iter()
             .map(|&(file, figure)| {
-                let handle = scope.spawn(move || {
-                    let png = render(figure, file, rows, title)?;
-                    let path = dir.join(file);
-                    std::fs::write(&path, png).map_err(|source| FiguresError::Io {
-                        path: path.clone(),
-                        source,
-                    })?;
-                    Ok(path)
-                });
+                let handle = scope
+                    .spawn(move || write_png(&dir.join(file), render(figure, file, rows, title)?));
                 (file, handle)
             })
             .collect();
@@ -188,9 +181,7 @@ fn render(
         file,
         message: e.to_string(),
     };
-    let mut rgb = vec![0u8; (WIDTH * HEIGHT * 3) as usize];
-    {
-        let root = BitMapBackend::with_buffer(&mut rgb, (WIDTH, HEIGHT)).into_drawing_area();
+    let rgb = rasterise(file, |root| {
         let series = |label, color, y: fn(&TraceRow) -> f64| Series {
             label,
             color,
@@ -201,7 +192,7 @@ fn render(
                 let robot = path_points(rows, |r| (r.x_world, r.y_world));
                 let reference = path_points(rows, |r| (r.x_ref, r.y_ref));
                 let heading = format!("{title}: path in the plane");
-                draw_path(&root, &heading, &robot, &reference).map_err(draw_err)?;
+                draw_path(root, &heading, &robot, &reference).map_err(draw_err)?;
             }
             Figure::PitchYaw => {
                 let panels = [
@@ -219,7 +210,7 @@ fn render(
                     },
                 ];
                 let heading = format!("{title}: pitch and yaw angles");
-                draw_time_panels(&root, &heading, time_range(rows), &panels).map_err(draw_err)?;
+                draw_time_panels(root, &heading, time_range(rows), &panels).map_err(draw_err)?;
             }
             Figure::PoseErrors => {
                 let panels = [
@@ -237,7 +228,7 @@ fn render(
                     },
                 ];
                 let heading = format!("{title}: pose errors");
-                draw_time_panels(&root, &heading, time_range(rows), &panels).map_err(draw_err)?;
+                draw_time_panels(root, &heading, time_range(rows), &panels).map_err(draw_err)?;
             }
             Figure::DisturbanceErrors => {
                 let panels = [
@@ -255,7 +246,7 @@ fn render(
                     },
                 ];
                 let heading = format!("{title}: disturbance estimate errors");
-                draw_time_panels(&root, &heading, time_range(rows), &panels).map_err(draw_err)?;
+                draw_time_panels(root, &heading, time_range(rows), &panels).map_err(draw_err)?;
             }
             Figure::Torques => {
                 let panels = [
@@ -275,12 +266,38 @@ fn render(
                     },
                 ];
                 let heading = format!("{title}: torques");
-                draw_time_panels(&root, &heading, time_range(rows), &panels).map_err(draw_err)?;
+                draw_time_panels(root, &heading, time_range(rows), &panels).map_err(draw_err)?;
             }
         }
-        root.present().map_err(draw_err)?;
-    }
+        Ok(())
+    })?;
     encode_png(file, &rgb)
+}
+
+/// Draws with `draw` on a [`WIDTH`]×[`HEIGHT`] bitmap and returns its RGB pixels.
+fn rasterise(
+    file: &'static str,
+    draw: impl FnOnce(&DrawingArea<BitMapBackend<'_>, Shift>) -> Result<(), FiguresError>,
+) -> Result<Vec<u8>, FiguresError> {
+    let mut rgb = vec![0u8; (WIDTH * HEIGHT * 3) as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut rgb, (WIDTH, HEIGHT)).into_drawing_area();
+        draw(&root)?;
+        root.present().map_err(|e| FiguresError::Draw {
+            file,
+            message: e.to_string(),
+        })?;
+    }
+    Ok(rgb)
+}
+
+/// Writes PNG bytes to `path`.
+fn write_png(path: &Path, png: Vec<u8>) -> Result<PathBuf, FiguresError> {
+    std::fs::write(path, png).map_err(|source| FiguresError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    Ok(path.to_path_buf())
 }
 
 /// Encodes an RGB buffer of [`WIDTH`]×[`HEIGHT`] pixels, quickly.
@@ -641,18 +658,10 @@ pub fn write_bar_chart(
         file,
         message: e.to_string(),
     };
-    let mut rgb = vec![0u8; (WIDTH * HEIGHT * 3) as usize];
-    {
-        let root = BitMapBackend::with_buffer(&mut rgb, (WIDTH, HEIGHT)).into_drawing_area();
-        draw_bars(&root, heading, y_desc, groups, series).map_err(draw_err)?;
-        root.present().map_err(draw_err)?;
-    }
-    let png = encode_png_small(file, &rgb)?;
-    std::fs::write(path, png).map_err(|source| FiguresError::Io {
-        path: path.to_path_buf(),
-        source,
+    let rgb = rasterise(file, |root| {
+        draw_bars(root, heading, y_desc, groups, series).map_err(draw_err)
     })?;
-    Ok(path.to_path_buf())
+    write_png(path, encode_png_small(file, &rgb)?)
 }
 
 fn draw_bars<DB: DrawingBackend>(
@@ -773,19 +782,11 @@ pub fn write_overlay(
                 .collect(),
         })
         .collect();
-    let mut rgb = vec![0u8; (WIDTH * HEIGHT * 3) as usize];
-    {
-        let root = BitMapBackend::with_buffer(&mut rgb, (WIDTH, HEIGHT)).into_drawing_area();
-        let range = if t1 > 0.0 { (0.0, t1) } else { (0.0, 1.0) };
-        draw_time_panels(&root, heading, range, &panels).map_err(draw_err)?;
-        root.present().map_err(draw_err)?;
-    }
-    let png = encode_png_small(file, &rgb)?;
-    std::fs::write(path, png).map_err(|source| FiguresError::Io {
-        path: path.to_path_buf(),
-        source,
+    let range = if t1 > 0.0 { (0.0, t1) } else { (0.0, 1.0) };
+    let rgb = rasterise(file, |root| {
+        draw_time_panels(root, heading, range, &panels).map_err(draw_err)
     })?;
-    Ok(path.to_path_buf())
+    write_png(path, encode_png_small(file, &rgb)?)
 }
 
 #[cfg(test)]

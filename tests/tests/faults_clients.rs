@@ -7,35 +7,19 @@ use std::time::Duration;
 
 use e2e::*;
 use ipc_types::services::{node, subscribe};
-use ipc_types::{LoopStatsSample, Mode, ServiceNames, StateSample, HISTOGRAM_UPPER_NS};
+use ipc_types::{LoopStatsSample, Mode, ServiceNames, StateSample};
 
-/// Wake-up latency over the window between two loop-statistics samples: count, mean, p99 bucket
-/// edge (µs), and overruns.
+/// Wake-up latency over the window between two loop-statistics samples: count, mean (µs), an
+/// upper bound on the p99 (µs), and overruns.
 fn window(a: &LoopStatsSample, b: &LoopStatsSample) -> (u64, f64, f64, u64) {
-    let hist: Vec<u64> = b
+    let w = b
         .wakeup
-        .histogram
-        .iter()
-        .zip(a.wakeup.histogram)
-        .map(|(b, a)| b - a)
-        .collect();
-    let count: u64 = hist.iter().sum();
-    let mean = (b.wakeup.mean_ns as f64 * b.wakeup.count as f64
-        - a.wakeup.mean_ns as f64 * a.wakeup.count as f64)
-        / count.max(1) as f64;
-    let mut seen = 0;
-    let target = (count as f64 * 0.99).ceil() as u64;
-    let p99 = hist
-        .iter()
-        .zip(HISTOGRAM_UPPER_NS)
-        .find_map(|(n, edge)| {
-            seen += n;
-            (seen >= target).then_some(edge)
-        })
-        .unwrap_or(u64::MAX);
+        .since(&a.wakeup)
+        .expect("snapshots of one daemon, in order");
+    let p99 = w.quantile_ns(0.99).unwrap_or(u64::MAX);
     (
-        count,
-        mean * 1e-3,
+        w.count,
+        w.mean_ns as f64 * 1e-3,
         p99 as f64 * 1e-3,
         b.overruns - a.overruns,
     )
