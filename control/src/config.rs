@@ -21,6 +21,10 @@ pub enum ConfigError {
     },
     #[error("{path}: {message}")]
     Parse { path: PathBuf, message: String },
+    #[error("{path} is not a regular file (a configuration is read from a file, not a device or a pipe)")]
+    NotAFile { path: PathBuf },
+    #[error("{path} is larger than the {limit} bytes a configuration file may have")]
+    TooLarge { path: PathBuf, limit: u64 },
     #[error("{key} {reason}")]
     Invalid { key: String, reason: String },
 }
@@ -300,11 +304,38 @@ pub fn parse_robot(path: &Path, text: &str) -> Result<RobotParams, ConfigError> 
     Ok(file.robot)
 }
 
-fn read(path: &Path) -> Result<String, ConfigError> {
-    std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+/// The largest configuration, robot parameter or profile file read, bytes: far above any real
+/// one, small enough that a wrong path (a log, a device) is refused at once instead of filling
+/// memory.
+pub const MAX_FILE_BYTES: u64 = 1 << 20;
+
+/// Reads a configuration file: a regular file of at most [`MAX_FILE_BYTES`], as UTF-8. A device
+/// or a pipe is refused before it is opened, so neither `/dev/zero` nor a FIFO can hang the
+/// reader.
+pub fn read(path: &Path) -> Result<String, ConfigError> {
+    use std::io::Read;
+    let io = |source| ConfigError::Io {
         path: path.to_path_buf(),
         source,
-    })
+    };
+    if !std::fs::metadata(path).map_err(io)?.is_file() {
+        return Err(ConfigError::NotAFile {
+            path: path.to_path_buf(),
+        });
+    }
+    let mut text = String::new();
+    std::fs::File::open(path)
+        .map_err(io)?
+        .take(MAX_FILE_BYTES + 1)
+        .read_to_string(&mut text)
+        .map_err(io)?;
+    if text.len() as u64 > MAX_FILE_BYTES {
+        return Err(ConfigError::TooLarge {
+            path: path.to_path_buf(),
+            limit: MAX_FILE_BYTES,
+        });
+    }
+    Ok(text)
 }
 
 /// The shipped default configuration (`deploy/config/paper.toml` and `robot.toml`): the paper's
@@ -479,6 +510,27 @@ mod tests {
         let text = PAPER_TOML.replace("k2 = 1.0", "k2 = \"one\"");
         let msg = message(parse(&text, ROBOT_TOML));
         assert!(msg.contains("k2"), "{msg}");
+    }
+
+    #[test]
+    fn devices_pipes_and_huge_files_are_refused_naming_the_path() {
+        let err = read(Path::new("/dev/zero")).unwrap_err();
+        assert!(matches!(err, ConfigError::NotAFile { .. }), "{err}");
+        assert!(err.to_string().contains("/dev/zero"), "{err}");
+        let dir = std::env::temp_dir().join(format!("control-read-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let big = dir.join("big.toml");
+        std::fs::write(&big, vec![b'#'; MAX_FILE_BYTES as usize + 1]).unwrap();
+        let err = read(&big).unwrap_err();
+        assert!(
+            matches!(err, ConfigError::TooLarge { limit, .. } if limit == MAX_FILE_BYTES),
+            "{err}"
+        );
+        assert!(err.to_string().contains("big.toml"), "{err}");
+        let fits = dir.join("fits.toml");
+        std::fs::write(&fits, vec![b'#'; MAX_FILE_BYTES as usize]).unwrap();
+        assert_eq!(read(&fits).unwrap().len() as u64, MAX_FILE_BYTES);
+        let _ = std::fs::remove_dir_all(&dir);
     }
 
     #[test]

@@ -72,6 +72,11 @@ impl VelocityTable {
         Ok(table)
     }
 
+    /// The rows (t, v, ω) as given.
+    pub fn rows(&self) -> impl Iterator<Item = (f64, f64, f64)> + '_ {
+        (0..self.t.len()).map(|i| (self.t[i], self.v[i], self.omega[i]))
+    }
+
     /// (v, ω, v̇, ω̇) at time t; `cursor` remembers the segment so that sequential lookups are O(1).
     fn at(&self, t: f64, cursor: &mut usize) -> (f64, f64, f64, f64) {
         let n = self.t.len();

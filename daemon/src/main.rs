@@ -4,8 +4,8 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
-use control::{gaincheck, Model, Surface};
-use daemon::config::{BusLoad, DaemonConfig};
+use control::Surface;
+use daemon::config::{BusLoad, DaemonConfig, LoadError};
 use daemon::demo::DemoCase;
 use drivers::BusSpec;
 
@@ -58,12 +58,15 @@ fn check_config(file: &Path) -> ExitCode {
     let cfg = match DaemonConfig::load(file) {
         Ok(cfg) => cfg,
         Err(e) => {
+            // The report says which channel is unstable and by how much: worth reading whole.
+            if let LoadError::Unstable { report } = &e {
+                print!("{report}");
+            }
             eprintln!("error: {e}");
             return ExitCode::from(EXIT_BAD_CONFIG);
         }
     };
     let control = &cfg.control;
-    let report = gaincheck::check(&Model::new(control.robot), &control.gains, control.period());
     println!("{}: control rate {} Hz", file.display(), control.rate_hz);
     match control.gains.surface {
         Surface::Paper => println!("sliding surface: paper"),
@@ -74,8 +77,8 @@ fn check_config(file: &Path) -> ExitCode {
             control.gains.theta_star_max_rad
         ),
     }
-    print!("{report}");
-    let load = cfg.bus_load();
+    print!("{}", cfg.gain_report);
+    let load = cfg.bus_load;
     println!(
         "bus load: {} frames x {} bits = {:.0} us per cycle at {} bit/s; {:.0} % of the bus at {} Hz",
         load.frames_per_cycle,
@@ -85,25 +88,14 @@ fn check_config(file: &Path) -> ExitCode {
         load.load * 100.0,
         control.rate_hz
     );
-    let mut ok = report.is_stable();
-    for fault in &report.faults {
-        eprintln!("error: {fault}");
-    }
-    if load.load > 1.0 {
-        eprintln!(
-            "error: rate_hz = {} needs {:.0} % of a {} bit/s bus: lower rate_hz",
-            control.rate_hz,
-            load.load * 100.0,
-            cfg.bus.bitrate
-        );
-        ok = false;
-    }
-    if ok {
-        println!("gain check: stable");
-        ExitCode::SUCCESS
-    } else {
-        ExitCode::from(EXIT_BAD_CONFIG)
-    }
+    let ms = |ns: u64| ns as f64 * 1e-6;
+    println!(
+        "silence to zero torque at worst: sensor {:.1} ms, drive {:.1} ms",
+        ms(cfg.worst_sensor_silence_to_zero_torque_ns()),
+        ms(cfg.worst_drive_silence_to_zero_torque_ns())
+    );
+    println!("gain check: stable");
+    ExitCode::SUCCESS
 }
 
 fn parse_bus(text: &str) -> Result<BusSpec, String> {

@@ -1,20 +1,19 @@
 //! `balanced run`: builds the loop from the configuration, runs it on the real-time thread, and
 //! keeps everything else (signals, commands, statistics, logging, systemd) on this thread.
 
-use std::path::Path;
 use std::sync::atomic::{AtomicBool, AtomicU8, Ordering};
 use std::sync::mpsc::{sync_channel, Receiver};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context, Result};
-use control::{gaincheck, Controller, Model, Pose, Profile, Reference, VelocityTable};
-use drivers::{AnyBus, BusSpec, Direction, NodeMap, OdriveFirmware, WheelDrive};
+use control::{Controller, Pose, Reference};
+use drivers::{AnyBus, BusSpec, NodeMap};
 use ipc_types::services::{create_command_service, node};
 use ipc_types::{Cause, EventSample, LoopStatsSample, Mode, ServiceNames};
 use sd_notify::NotifyState;
 
-use crate::config::{DaemonConfig, Firmware, ReferenceKind};
+use crate::config::DaemonConfig;
 use crate::control_loop::{ControlLoop, Input, LoopSetup};
 use crate::ipc::{decide, publisher, publishing, stats_sample, RingSink};
 use crate::loop_stats::{stats_handoff, LoopStats};
@@ -30,70 +29,32 @@ pub fn open_bus(spec: &BusSpec, nodes: &NodeMap) -> Result<AnyBus> {
     Ok(spec.open(&endpoint, &nodes.controller_rx_ids())?)
 }
 
-/// The reference the robot tracks once armed.
-fn reference(cfg: &DaemonConfig) -> Result<Reference> {
+/// Everything the loop needs, from a configuration that passed every check.
+pub fn loop_setup(cfg: &DaemonConfig) -> LoopSetup {
     let r = &cfg.reference;
     let start = Pose {
         x: r.start[0],
         y: r.start[1],
         delta: r.start[2],
     };
-    let profile = match r.kind {
-        ReferenceKind::Line | ReferenceKind::Circle => Profile::Constant {
-            v: r.v,
-            omega: r.omega,
-        },
-        ReferenceKind::Commands => Profile::Constant { v: 0.0, omega: 0.0 },
-        ReferenceKind::Profile => {
-            let rel = r
-                .profile
-                .as_deref()
-                .context("reference.profile is required")?;
-            let path = cfg.path.parent().unwrap_or(Path::new(".")).join(rel);
-            let text = std::fs::read_to_string(&path)
-                .with_context(|| format!("reading {}", path.display()))?;
-            let table =
-                VelocityTable::from_csv(&text).with_context(|| format!("{}", path.display()))?;
-            Profile::Table(table)
-        }
-    };
-    Ok(Reference::new(profile, start))
-}
-
-/// Everything the loop needs, from the configuration.
-pub fn loop_setup(cfg: &DaemonConfig) -> Result<LoopSetup> {
-    let d = &cfg.drives;
-    let firmware = match d.firmware {
-        Firmware::V0_6 => OdriveFirmware::V0_6,
-        Firmware::V0_5 => OdriveFirmware::V0_5,
-    };
-    let nodes = NodeMap::new(d.right_node, d.left_node, firmware).context("drives")?;
-    let wheel = |key: &str, dir: i8| -> Result<WheelDrive> {
-        let direction =
-            Direction::from_sign(dir).with_context(|| format!("{key} must be 1 or -1"))?;
-        WheelDrive::new(direction, d.gear_ratio).context("drives.gear_ratio")
-    };
     let control = &cfg.control;
     let ms = |v: f64| (v * 1e6) as u64;
-    Ok(LoopSetup {
+    LoopSetup {
         period_ns: cfg.period_ns(),
         thresholds: Thresholds {
             sensor_stale_ns: cfg.sensor_stale_ns(),
-            heartbeat_timeout_ns: ms(d.heartbeat_timeout_ms),
-            arming_timeout_ns: ms(d.arming_timeout_ms),
+            heartbeat_timeout_ns: ms(cfg.drives.heartbeat_timeout_ms),
+            arming_timeout_ns: ms(cfg.drives.arming_timeout_ms),
             tilt_rad: control.limits.tilt_rad,
             repeat_ns: ms(100.0),
         },
-        nodes,
-        wheels: [
-            wheel("drives.right_direction", d.right_direction)?,
-            wheel("drives.left_direction", d.left_direction)?,
-        ],
+        nodes: cfg.nodes,
+        wheels: cfg.wheels,
         controller: Controller::from_config(control),
-        reference: reference(cfg)?,
+        reference: Reference::new(cfg.profile.clone(), start),
         wheel_radius: control.robot.r,
         wheel_distance: control.robot.d_bar,
-    })
+    }
 }
 
 /// What the real-time thread reports back once it is set up.
@@ -117,15 +78,11 @@ fn log_event(e: &EventSample) {
 /// Runs the daemon until SIGTERM/SIGINT. Returns once the drives have been told to idle.
 pub fn run(cfg: DaemonConfig, bus_override: Option<BusSpec>) -> Result<()> {
     let control = &cfg.control;
-    let report = gaincheck::check(&Model::new(control.robot), &control.gains, control.period());
-    if let Some(fault) = report.faults.first() {
-        bail!("refusing to run: {fault}");
-    }
     let spec = match bus_override {
         Some(spec) => spec,
         None => BusSpec::parse(&cfg.bus.default)?,
     };
-    let setup = loop_setup(&cfg)?;
+    let setup = loop_setup(&cfg);
     let bus = open_bus(&spec, &setup.nodes)?;
 
     let names = ServiceNames::new(&cfg.ipc.prefix)?;
@@ -177,8 +134,17 @@ pub fn run(cfg: DaemonConfig, bus_override: Option<BusSpec>) -> Result<()> {
     let rt_stop = Arc::clone(&stop);
     let rt_mode = Arc::clone(&mode);
     let handle = spawn_realtime("balanced-rt", 2 << 20, rt, move |setup_result| {
+        // Everything the thread needs is set up before it reports that it runs, so that a part
+        // it cannot have (real time with rt.require_rt, the timer) ends `run` with its cause.
         let report = match setup_result {
             Ok(report) => report,
+            Err(e) => {
+                let _ = start_tx.send(RtStart::Refused(e));
+                return;
+            }
+        };
+        let timer = match PeriodicTimer::new(period_ns, MonotonicClock) {
+            Ok(timer) => timer,
             Err(e) => {
                 let _ = start_tx.send(RtStart::Refused(e));
                 return;
@@ -188,12 +154,12 @@ pub fn run(cfg: DaemonConfig, bus_override: Option<BusSpec>) -> Result<()> {
         run_loop(
             bus,
             setup,
+            timer,
             &mut sink,
             &input_rx,
             &rt_stop,
             &rt_mode,
             &mut stats_writer,
-            period_ns,
             arm_on_start,
         );
     })
@@ -210,7 +176,7 @@ pub fn run(cfg: DaemonConfig, bus_override: Option<BusSpec>) -> Result<()> {
         }
         Ok(RtStart::Refused(e)) => {
             let _ = handle.join();
-            bail!("real-time setup refused (rt.require_rt = true): {e}");
+            bail!("the control thread cannot start: {e}");
         }
         Err(_) => bail!("the real-time thread ended during setup"),
     }
@@ -306,6 +272,11 @@ pub fn run(cfg: DaemonConfig, bus_override: Option<BusSpec>) -> Result<()> {
     if rt_result.is_err() {
         bail!("the real-time thread panicked");
     }
+    // The loop ends only after a stop request has idled the drives; anything else is a failure
+    // that systemd must see (Restart=on-failure).
+    if !stop.load(Ordering::Relaxed) {
+        bail!("the control thread ended without a stop request");
+    }
     if lost > 0 {
         tracing::warn!(lost, "samples iceoryx2 could not take");
     }
@@ -342,19 +313,16 @@ pub fn run(cfg: DaemonConfig, bus_override: Option<BusSpec>) -> Result<()> {
 fn run_loop(
     bus: AnyBus,
     setup: LoopSetup,
+    mut timer: PeriodicTimer<MonotonicClock>,
     sink: &mut RingSink,
     inputs: &Receiver<Input>,
     stop: &AtomicBool,
     mode: &AtomicU8,
     stats: &mut crate::loop_stats::SnapshotWriter<LoopStats, { LoopStats::WORDS }>,
-    period_ns: u64,
     arm_on_start: bool,
 ) {
     let clock = MonotonicClock;
     let mut lp = ControlLoop::new(bus, setup);
-    let Ok(mut timer) = PeriodicTimer::new(period_ns, MonotonicClock) else {
-        return;
-    };
     let mut pending_arm = arm_on_start;
     loop {
         let tick = timer.wait_next();

@@ -204,3 +204,179 @@ fn daemon_section_errors_exit_2_naming_the_key() {
         assert!(stderr.contains(key), "{name}: {stderr}");
     }
 }
+
+/// `balanced run` on `config`, on a bus of its own: its exit code and stderr, or a failure if
+/// it has not exited within 20 s.
+fn run_briefly(config: &Path) -> (Option<i32>, String) {
+    let bus = format!("shm:cfg-run-{}", std::process::id());
+    let mut child = Command::new(env!("CARGO_BIN_EXE_balanced"))
+        .args(["run", "--config"])
+        .arg(config)
+        .args(["--bus", &bus])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("balanced runs");
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(20);
+    while child.try_wait().unwrap().is_none() {
+        if std::time::Instant::now() > deadline {
+            let _ = child.kill();
+            let out = child.wait_with_output().unwrap();
+            panic!(
+                "balanced run {} did not exit: {}",
+                config.display(),
+                text(&out.stderr)
+            );
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    let out = child.wait_with_output().unwrap();
+    (out.status.code(), text(&out.stderr))
+}
+
+#[test]
+fn check_config_and_run_refuse_the_same_configurations_naming_the_key() {
+    // Each was once accepted by one of the two, or by both.
+    for (name, from, to, key) in [
+        (
+            "heartbeat",
+            "heartbeat_timeout_ms = 300.0",
+            "heartbeat_timeout_ms = 1e300",
+            "drives.heartbeat_timeout_ms must be at most 500 ms",
+        ),
+        (
+            "stale-ms",
+            "sensor_stale_min_ms = 50.0",
+            "sensor_stale_min_ms = 1e9",
+            "safety.sensor_stale_min_ms must be at most 100 ms",
+        ),
+        (
+            "stale-periods",
+            "sensor_stale_periods = 20",
+            "sensor_stale_periods = 1000",
+            "safety.sensor_stale_periods = 1000 periods",
+        ),
+        (
+            "torque",
+            "torque_per_wheel_nm = 10.0",
+            "torque_per_wheel_nm = 1e30",
+            "limits.torque_per_wheel_nm",
+        ),
+        (
+            "motor-torque",
+            "motor_torque_max_nm = 10.0",
+            "motor_torque_max_nm = 1e30",
+            "drives.motor_torque_max_nm must be at most 100",
+        ),
+        ("rate-bus", "rate_hz = 1000.0", "rate_hz = 5000.0", "405 %"),
+        (
+            "rate-tiny",
+            "rate_hz = 1000.0",
+            "rate_hz = 1e-9",
+            "rate_hz must be between 50 and 10000",
+        ),
+        (
+            "rate-huge",
+            "rate_hz = 1000.0",
+            "rate_hz = 1e12",
+            "rate_hz must be between 50 and 10000",
+        ),
+        (
+            "firmware",
+            "firmware = \"0.6\"",
+            "firmware = \"0.5\"",
+            "drives.firmware",
+        ),
+        (
+            "bitrate",
+            "bitrate = 1000000",
+            "bitrate = 4000000000",
+            "bus.bitrate must be between",
+        ),
+        (
+            "stats",
+            "stats_interval_ms = 200.0",
+            "stats_interval_ms = 1e-6",
+            "ipc.stats_interval_ms must be between",
+        ),
+        (
+            "speed",
+            "max_speed_m_s = 0.5",
+            "max_speed_m_s = 1e6",
+            "reference.max_speed_m_s must be at most 3",
+        ),
+    ] {
+        let config = variant(name, from, to);
+        let out = check(&config);
+        let stderr = text(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "check-config {name}: {stderr}");
+        assert!(stderr.contains(key), "check-config {name}: {stderr}");
+        let (code, stderr) = run_briefly(&config);
+        assert_eq!(code, Some(2), "run {name}: {stderr}");
+        assert!(stderr.contains(key), "run {name}: {stderr}");
+    }
+}
+
+#[test]
+fn a_device_a_pipe_or_a_huge_file_is_refused_at_once() {
+    let out = check(Path::new("/dev/zero"));
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        text(&out.stderr).contains("/dev/zero is not a regular file"),
+        "{}",
+        text(&out.stderr)
+    );
+    let dir = std::env::temp_dir().join(format!("balanced-check-config-{}-io", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let fifo = dir.join("fifo.toml");
+    let _ = std::fs::remove_file(&fifo);
+    let made = Command::new("mkfifo")
+        .arg(&fifo)
+        .status()
+        .expect("mkfifo runs");
+    assert!(made.success());
+    // Opening a FIFO with no writer would block forever: it must be refused before.
+    let (code, stderr) = run_briefly(&fifo);
+    assert_eq!(code, Some(2), "{stderr}");
+    assert!(stderr.contains("is not a regular file"), "{stderr}");
+    let big = dir.join("big.toml");
+    let mut config = std::fs::read_to_string(repo().join("deploy/config/paper.toml")).unwrap();
+    config.push_str(&"# padding\n".repeat(120_000));
+    std::fs::write(&big, config).unwrap();
+    let out = check(&big);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        text(&out.stderr).contains("larger than the 1048576 bytes"),
+        "{}",
+        text(&out.stderr)
+    );
+}
+
+#[test]
+fn check_config_reports_the_worst_case_time_to_zero_torque() {
+    let out = check(&repo().join("deploy/config/paper.toml"));
+    let stdout = text(&out.stdout);
+    // max(20 periods, 50 ms) + 2 periods at 1 kHz; 300 ms + 2 periods.
+    assert!(
+        stdout.contains("silence to zero torque at worst: sensor 52.0 ms, drive 302.0 ms"),
+        "{stdout}"
+    );
+}
+
+#[test]
+fn a_control_thread_that_cannot_start_ends_run_non_zero_with_its_cause() {
+    // Once, the thread ended without a word and `run` exited 0, so systemd would not restart it.
+    let config = variant_all(
+        "no-such-cpu",
+        &[
+            ("require_rt = false", "require_rt = true"),
+            ("cpu = 1 ", "cpu = 1000 "),
+        ],
+    );
+    let (code, stderr) = run_briefly(&config);
+    assert_eq!(code, Some(1), "{stderr}");
+    assert!(
+        stderr.contains("the control thread cannot start") && stderr.contains("CPU"),
+        "{stderr}"
+    );
+}

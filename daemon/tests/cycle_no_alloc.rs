@@ -160,7 +160,7 @@ fn the_cycle_allocates_nothing_and_logs_nothing() {
         &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/config/paper.toml"),
     )
     .unwrap();
-    let setup = loop_setup(&cfg).unwrap();
+    let setup = loop_setup(&cfg);
     let name = format!("noalloc-{}", std::process::id());
     let names = ServiceNames::new(&name).unwrap();
     let ipc = node("noalloc-daemon").unwrap();

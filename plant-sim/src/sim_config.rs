@@ -141,12 +141,7 @@ fn finite(key: &str, values: &[f64]) -> Result<(), ConfigError> {
 
 impl SimConfig {
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
-        let read = |p: &Path| {
-            std::fs::read_to_string(p).map_err(|source| ConfigError::Io {
-                path: p.to_path_buf(),
-                source,
-            })
-        };
+        let read = control::config::read;
         let text = read(path)?;
         let file: SimFile = toml::from_str(&text).map_err(|e| ConfigError::Parse {
             path: path.to_path_buf(),

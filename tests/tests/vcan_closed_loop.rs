@@ -31,7 +31,8 @@ const CIRCLE: &str =
 const LINE: &str = "kind = \"line\"\nv = 0.2\nomega = 0.0\nstart = [0.28, 0.52, 0.0]";
 
 fn run_case(case: &str, reference_lines: &str, reference: Reference) {
-    // The emulated CPU stalls for longer than real machines: staleness limits to match.
+    // The emulated CPU stalls for longer than real machines: the staleness limit at its bound
+    // (docs/daemon.md, Bounds).
     let System {
         name,
         mut sim,
@@ -45,7 +46,7 @@ fn run_case(case: &str, reference_lines: &str, reference: Reference) {
             (CIRCLE, reference_lines.to_string()),
             (
                 "sensor_stale_min_ms = 50.0",
-                "sensor_stale_min_ms = 200.0".into(),
+                "sensor_stale_min_ms = 100.0".into(),
             ),
         ],
         &[(
