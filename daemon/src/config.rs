@@ -245,18 +245,30 @@ fn invalid(key: &str, reason: impl Into<String>) -> ConfigError {
     }
 }
 
+/// A value as the owner would recognise it: `1e300`, not three hundred digits.
+fn show(v: f64) -> String {
+    if v != 0.0 && v.is_finite() && !(1e-3..1e6).contains(&v.abs()) {
+        format!("{v:e}")
+    } else {
+        format!("{v}")
+    }
+}
+
 /// A finite number in `(0, max]`.
 fn positive_at_most(key: &str, value: f64, max: f64, unit: &str) -> Result<(), ConfigError> {
     if !value.is_finite() || value <= 0.0 {
         return Err(invalid(
             key,
-            format!("must be a finite number > 0 (got {value})"),
+            format!("must be a finite number > 0 (got {})", show(value)),
         ));
     }
     if value > max {
         return Err(invalid(
             key,
-            format!("must be at most {max} {unit} (got {value}; docs/daemon.md, Bounds)"),
+            format!(
+                "must be at most {max} {unit} (got {}; docs/daemon.md, Bounds)",
+                show(value)
+            ),
         ));
     }
     Ok(())
@@ -273,9 +285,10 @@ fn within(
         return Err(invalid(
             key,
             format!(
-                "must be between {} and {} {unit} (got {value}; docs/daemon.md, Bounds)",
+                "must be between {} and {} {unit} (got {}; docs/daemon.md, Bounds)",
                 range.start(),
-                range.end()
+                range.end(),
+                show(value)
             ),
         ));
     }
@@ -425,7 +438,7 @@ fn validate_fields(file: &DaemonFile, control: &ControlConfig) -> Result<(), Con
             format!(
                 "= {} exceeds what the drives deliver at the wheel: drives.motor_torque_max_nm \
                  × drives.gear_ratio = {wheel_max}",
-                control.limits.torque_per_wheel_nm
+                show(control.limits.torque_per_wheel_nm)
             ),
         ));
     }
