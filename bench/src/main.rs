@@ -13,6 +13,7 @@ use bench::cyclictest::CyclictestRun;
 use bench::dist::{Distribution, Summary};
 use bench::window::{Agreement, Collector, Window};
 use clap::Parser;
+use drivers::BusSpec;
 use serde::Serialize;
 
 #[derive(Parser, Debug)]
@@ -286,7 +287,9 @@ fn daemon_run(ctx: &Harness, label: &str, clients: usize) -> Result<DaemonRun> {
     ];
     let sim_hits = std::cell::RefCell::new(Vec::new());
     let sim_cfg = write_config(ctx, &dir, "sim.toml", replacing(&sim_pairs, &sim_hits))?;
-    let bus = format!("shm:{prefix}");
+    let bus = BusSpec::shm(&prefix)
+        .with_context(|| format!("the run's bus {prefix:?}"))?
+        .to_string();
     let path = |p: &Path| p.to_string_lossy().into_owned();
 
     let sim_cpus = if cli.sim_anywhere {

@@ -5,7 +5,8 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use anyhow::{bail, Context, Result};
+use anyhow::{anyhow, bail, Context, Result};
+use drivers::BusSpec;
 use ipc_types::services::{node, subscribe};
 use ipc_types::{Mode, ServiceNames, StateSample};
 
@@ -152,22 +153,23 @@ fn rms(xs: impl Iterator<Item = f64>) -> f64 {
 }
 
 pub fn run(args: DemoArgs) -> Result<()> {
-    let config_dir = match args.config_dir {
-        Some(d) => d,
-        None => find_config_dir()?,
-    };
+    // `shm` is a bus of the demo's own; anything else is a bus like every program's `--bus`.
     let bus = match args.bus.as_str() {
-        "shm" => format!("shm:demo-{}", std::process::id()),
-        other if other.starts_with("can:") => other.to_string(),
-        other => bail!("--bus {other:?}: use shm or can:IFACE"),
+        "shm" => BusSpec::Shm(format!("demo-{}", std::process::id())),
+        other => BusSpec::parse(other).map_err(|e| anyhow!("--bus: {e} (or shm)"))?,
     };
-    if let Some(iface) = bus.strip_prefix("can:") {
+    if let BusSpec::Can(iface) = &bus {
         if !Path::new("/sys/class/net").join(iface).exists() {
             bail!(
                 "CAN interface {iface} does not exist; create a virtual one (modprobe vcan; ip link add dev {iface} type vcan; ip link set up {iface}) or use --bus shm"
             );
         }
     }
+    let bus = bus.to_string();
+    let config_dir = match args.config_dir {
+        Some(d) => d,
+        None => find_config_dir()?,
+    };
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
     let out = args.out.canonicalize()?;

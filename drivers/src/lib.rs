@@ -27,6 +27,6 @@ pub use codec::{
 pub use frame::{CanFrame, CanId, FrameError};
 pub use shm::{ShmBus, ShmBusConfig, ShmOpenError};
 pub use socketcan_bus::{RxFilter, SocketCanBus, SocketCanOpenError};
-pub use spec::{AnyBus, BusSpec, BusSpecError, OpenError};
+pub use spec::{AnyBus, BusNameError, BusSpec, BusSpecError, OpenError};
 
 pub use units::{Direction, WheelDrive};

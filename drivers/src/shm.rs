@@ -130,6 +130,9 @@ impl Default for ShmBusConfig {
 /// Why an shm bus could not be opened.
 #[derive(Debug, Error)]
 pub enum ShmOpenError {
+    /// A bus name that [`crate::spec::check_shm_name`] refuses.
+    #[error("invalid shm bus: {0}")]
+    BusName(#[from] crate::spec::BusNameError),
     /// Bus or endpoint name not usable as an iceoryx2 name.
     #[error("invalid shm bus or endpoint name {0:?}")]
     InvalidName(String),
@@ -303,6 +306,7 @@ impl ShmBus {
     /// Joins the bus `bus` (service `balanced/bus/<bus>`) as endpoint `endpoint`, creating the
     /// bus if nobody has yet. Removes the leftovers of dead nodes first.
     pub fn open(bus: &str, endpoint: &str, cfg: ShmBusConfig) -> Result<Self, ShmOpenError> {
+        crate::spec::check_shm_name(bus)?;
         let service = format!("{SERVICE_PREFIX}{bus}");
         let service_name =
             ServiceName::new(&service).map_err(|_| ShmOpenError::InvalidName(service.clone()))?;

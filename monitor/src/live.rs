@@ -6,7 +6,8 @@ use std::fmt::Write as _;
 use iceoryx2::prelude::*;
 use ipc_types::services::Svc;
 use ipc_types::{
-    EventSample, LoopStatsSample, Mode, ObserverSample, ServiceNames, StateSample, TruthSample,
+    Cause, EventSample, LoopStatsSample, Mode, ObserverSample, ServiceNames, StateSample,
+    TruthSample,
 };
 use serde::Serialize;
 
@@ -162,6 +163,22 @@ impl Monitor {
         self.has_essentials()
             && (self.observer.tap.is_none() || self.last_observer.is_some())
             && (self.truth.tap.is_none() || self.last_truth.is_some())
+    }
+
+    /// True once the events service's history has arrived as far as the newest state sample
+    /// shows: the newest event leads to the mode and cause that sample reports. A daemon still
+    /// in `Init` with no cause has made no transition, so there is nothing to wait for. The
+    /// history reaches a new subscriber only when the daemon's publisher next updates its
+    /// connections, some time after the state samples start arriving.
+    pub fn has_event_history(&self) -> bool {
+        let Some(state) = &self.last_state else {
+            return false;
+        };
+        if state.mode == Mode::Init.code() && state.cause == Cause::None.code() {
+            return true;
+        }
+        self.last_event
+            .is_some_and(|e| e.to == state.mode && e.cause == state.cause)
     }
 
     /// True once the daemon's services have had publishers and now have none.

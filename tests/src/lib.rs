@@ -9,6 +9,7 @@ use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
+use drivers::BusSpec;
 use ipc_types::services::{node, subscribe};
 use ipc_types::{EventSample, Mode, ObserverSample, ServiceNames, StateSample, TruthSample};
 
@@ -38,6 +39,20 @@ pub fn binary(name: &str) -> PathBuf {
 /// A unique name for a test's bus and prefix.
 pub fn unique(test: &str) -> String {
     format!("e{}-{test}", std::process::id())
+}
+
+/// The `--bus` argument of the shm bus `name`, checked as the binaries check it.
+pub fn shm_bus_of(name: &str) -> String {
+    BusSpec::shm(name)
+        .unwrap_or_else(|e| panic!("test bus {name:?}: {e}"))
+        .to_string()
+}
+
+/// A `--bus` argument, checked as the binaries check it.
+pub fn checked_bus(spec: &str) -> String {
+    BusSpec::parse(spec)
+        .unwrap_or_else(|e| panic!("test bus: {e}"))
+        .to_string()
 }
 
 /// A scratch directory for a test.
@@ -362,7 +377,7 @@ impl System {
         let prefix = ("prefix = \"balanced\"", format!("prefix = \"{name}\""));
         let daemon_cfg = config(&dir, "paper.toml", &with_prefix(&prefix, daemon_subs));
         let sim_cfg = config(&dir, "sim.toml", &with_prefix(&prefix, sim_subs));
-        let bus = bus.map_or_else(|| format!("shm:{name}"), str::to_string);
+        let bus = bus.map_or_else(|| shm_bus_of(&name), checked_bus);
         let sim = Proc::spawn(
             "balanced-sim",
             &binary("balanced-sim"),
@@ -495,7 +510,7 @@ impl System {
         let prefix = ("prefix = \"balanced\"", format!("prefix = \"{name}\""));
         config(&dir, "paper.toml", &with_prefix(&prefix, daemon_subs));
         config(&dir, "sim.toml", &with_prefix(&prefix, sim_subs));
-        let bus = format!("shm:{name}");
+        let bus = shm_bus_of(&name);
         let sim = spawn_sim(&dir, &bus, scenario, sim_args, "sim.log");
         let daemon = spawn_daemon(&dir, &bus, "daemon.log");
         Self {
@@ -508,7 +523,7 @@ impl System {
 
     /// The shm bus of a system started with `bus = None`.
     pub fn shm_bus(&self) -> String {
-        format!("shm:{}", self.name)
+        shm_bus_of(&self.name)
     }
 }
 

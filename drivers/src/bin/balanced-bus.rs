@@ -8,7 +8,8 @@
 //! balanced-bus stamp <BUS> <COUNT>     wait for a frame, then send COUNT frames carrying
 //!                                      CLOCK_MONOTONIC nanoseconds (latency measurements)
 //! ```
-//! `<BUS>` is `shm:<name>` for the shared-memory bus or a SocketCAN interface such as `vcan0`.
+//! `<BUS>` is `shm:NAME` for the shared-memory bus or `can:IFACE` for a SocketCAN interface
+//! (`can:vcan0`), checked by [`BusSpec::parse`] like every other program's `--bus`.
 //! `BALANCED_SHM_MAX_NODES` / `BALANCED_SHM_QUEUE_LEN` override the shm bus sizes;
 //! `BALANCED_BUS_CPU` pins `stamp` to one CPU.
 
@@ -17,26 +18,29 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 use drivers::socketcan_bus::RxFilter;
-use drivers::{CanBus, CanFrame, CanId, Message, NodeMap, ShmBus, ShmBusConfig, SocketCanBus};
+use drivers::{
+    BusSpec, CanBus, CanFrame, CanId, Message, NodeMap, ShmBus, ShmBusConfig, SocketCanBus,
+};
 
 fn open(bus: &str) -> Result<Box<dyn CanBus>, String> {
-    if let Some(name) = bus.strip_prefix("shm:") {
-        let endpoint = format!("balanced-bus-{}", std::process::id());
-        // Sizes are minimums when the bus exists; allow asking for less than the default.
-        let mut cfg = ShmBusConfig::default();
-        if let Some(n) = env_usize("BALANCED_SHM_MAX_NODES") {
-            cfg.max_nodes = n;
+    match BusSpec::parse(bus).map_err(|e| e.to_string())? {
+        BusSpec::Shm(name) => {
+            let endpoint = format!("balanced-bus-{}", std::process::id());
+            // Sizes are minimums when the bus exists; allow asking for less than the default.
+            let mut cfg = ShmBusConfig::default();
+            if let Some(n) = env_usize("BALANCED_SHM_MAX_NODES") {
+                cfg.max_nodes = n;
+            }
+            if let Some(n) = env_usize("BALANCED_SHM_QUEUE_LEN") {
+                cfg.queue_len = n;
+            }
+            ShmBus::open(&name, &endpoint, cfg)
+                .map(|b| Box::new(b) as Box<dyn CanBus>)
+                .map_err(|e| e.to_string())
         }
-        if let Some(n) = env_usize("BALANCED_SHM_QUEUE_LEN") {
-            cfg.queue_len = n;
-        }
-        ShmBus::open(name, &endpoint, cfg)
+        BusSpec::Can(iface) => SocketCanBus::open(&iface, RxFilter::All)
             .map(|b| Box::new(b) as Box<dyn CanBus>)
-            .map_err(|e| e.to_string())
-    } else {
-        SocketCanBus::open(bus, RxFilter::All)
-            .map(|b| Box::new(b) as Box<dyn CanBus>)
-            .map_err(|e| e.to_string())
+            .map_err(|e| e.to_string()),
     }
 }
 
@@ -86,16 +90,46 @@ fn monotonic_ns() -> u64 {
     ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
 }
 
+/// What to do, checked in full before the bus is opened.
+enum Task {
+    Dump,
+    Send(CanFrame),
+    Echo,
+    Join,
+    Stamp(u64),
+}
+
+const USAGE: &str =
+    "usage: balanced-bus dump|send|echo|join|stamp <BUS> [ARG] (BUS: can:IFACE or shm:NAME)";
+
+fn parse_task(args: &[String]) -> Result<(Task, &str), String> {
+    let strs: Vec<&str> = args.iter().map(String::as_str).collect();
+    let task =
+        match strs.as_slice() {
+            ["dump", _] => Task::Dump,
+            ["echo", _] => Task::Echo,
+            ["join", _] => Task::Join,
+            ["send", _, frame] => Task::Send(parse_frame(frame).ok_or_else(|| {
+                format!("send: {frame:?} is not a frame like 00E#0000C03F or 009#R")
+            })?),
+            ["send", _] => return Err("send needs a frame like 00E#0000C03F or 009#R".into()),
+            ["stamp", _, count] => Task::Stamp(
+                count
+                    .parse()
+                    .map_err(|_| format!("stamp: {count:?} is not a frame count"))?,
+            ),
+            ["stamp", _] => return Err("stamp needs a count".into()),
+            _ => return Err(USAGE.into()),
+        };
+    Ok((task, strs[1]))
+}
+
 fn run(args: &[String]) -> Result<(), String> {
-    let usage = "usage: balanced-bus dump|send|echo|join|stamp <BUS> [ARG]";
-    let (cmd, bus) = match args {
-        [c, b, ..] => (c.as_str(), b.as_str()),
-        _ => return Err(usage.into()),
-    };
+    let (task, bus) = parse_task(args)?;
     let mut b = open(bus)?;
     let out = std::io::stdout();
-    match cmd {
-        "dump" => {
+    match task {
+        Task::Dump => {
             let map = NodeMap::default();
             loop {
                 if let Some(f) = b
@@ -109,14 +143,8 @@ fn run(args: &[String]) -> Result<(), String> {
                 }
             }
         }
-        "send" => {
-            let f = args
-                .get(2)
-                .and_then(|s| parse_frame(s))
-                .ok_or("send needs a frame like 00E#0000C03F or 009#R")?;
-            b.send(&f).map_err(|e| e.to_string())
-        }
-        "echo" => {
+        Task::Send(f) => b.send(&f).map_err(|e| e.to_string()),
+        Task::Echo => {
             writeln!(out.lock(), "ready").map_err(|e| e.to_string())?;
             loop {
                 let Some(f) = b
@@ -141,17 +169,13 @@ fn run(args: &[String]) -> Result<(), String> {
                 b.send(&reply).map_err(|e| e.to_string())?;
             }
         }
-        "join" => {
+        Task::Join => {
             writeln!(out.lock(), "ready").map_err(|e| e.to_string())?;
             loop {
                 std::thread::sleep(Duration::from_secs(3600));
             }
         }
-        "stamp" => {
-            let count: u64 = args
-                .get(2)
-                .and_then(|s| s.parse().ok())
-                .ok_or("stamp needs a count")?;
+        Task::Stamp(count) => {
             writeln!(out.lock(), "ready").map_err(|e| e.to_string())?;
             if b.recv_timeout(Duration::from_secs(30))
                 .map_err(|e| e.to_string())?
@@ -173,7 +197,6 @@ fn run(args: &[String]) -> Result<(), String> {
             }
             Ok(())
         }
-        _ => Err(usage.into()),
     }
 }
 

@@ -24,7 +24,8 @@ struct Cli {
     /// Instance prefix of the daemon's services (its config's ipc.prefix).
     #[arg(long, global = true, default_value = DEFAULT_PREFIX)]
     prefix: String,
-    /// Print one snapshot and exit (waits up to 3 s for a state and a loop-statistics sample).
+    /// Print one snapshot and exit (waits up to 3 s for a state and a loop-statistics sample
+    /// and for the event history up to the current mode).
     #[arg(long)]
     once: bool,
     /// With --once: print the snapshot as JSON.
@@ -43,8 +44,9 @@ enum Cmd {
     Command {
         #[command(subcommand)]
         what: What,
-        /// How long to wait for the answer, ms.
-        #[arg(long, default_value_t = 2000)]
+        /// How long to wait for the answer, ms. Global, so that it goes before or after the
+        /// sub-command's arguments (`command arm --timeout-ms 500`, as the docs write it).
+        #[arg(long, global = true, default_value_t = 2000)]
         timeout_ms: u64,
     },
 }
@@ -66,7 +68,7 @@ enum What {
     },
 }
 
-/// How long `--once` waits for the essential samples.
+/// How long `--once` waits for the essential samples and the event history.
 const ONCE_TIMEOUT: Duration = Duration::from_secs(3);
 
 fn main() -> ExitCode {
@@ -111,17 +113,27 @@ fn once(prefix: &str, json: bool) -> Result<ExitCode> {
     loop {
         monitor.refresh()?;
         // Everything attached, or at least state and loop statistics once the others had a
-        // fair chance (a stalled simulator must not hide the daemon).
-        if monitor.has_all_attached()
-            || (monitor.has_essentials() && started.elapsed() >= ONCE_TIMEOUT / 3)
-        {
+        // fair chance (a stalled simulator must not hide the daemon); and the event history
+        // up to the state's mode, unless the daemon is gone and will deliver none.
+        let samples = monitor.has_all_attached()
+            || (monitor.has_essentials() && started.elapsed() >= ONCE_TIMEOUT / 3);
+        if samples && (monitor.has_event_history() || monitor.daemon_gone()) {
             break;
         }
         if Instant::now() >= deadline {
-            return Err(MonitorError::NotRunning {
-                prefix: prefix.to_string(),
-            })
-            .context("no state and loop-statistics sample within 3 s");
+            if !monitor.has_essentials() {
+                return Err(MonitorError::NotRunning {
+                    prefix: prefix.to_string(),
+                })
+                .context("no state and loop-statistics sample within 3 s");
+            }
+            if !monitor.has_event_history() {
+                eprintln!(
+                    "balanced-monitor: the daemon's event history did not arrive within 3 s: \
+                     the last event and last fault may be missing"
+                );
+            }
+            break;
         }
         monitor.retry_missing()?;
         std::thread::sleep(Duration::from_millis(10));
@@ -160,4 +172,48 @@ fn live(prefix: &str, interval: Duration) -> Result<ExitCode> {
     }
     writeln!(out)?;
     Ok(ExitCode::SUCCESS)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn command_of(args: &[&str]) -> (String, What, u64) {
+        let cli =
+            Cli::try_parse_from(std::iter::once("balanced-monitor").chain(args.iter().copied()))
+                .unwrap_or_else(|e| panic!("{args:?}: {e}"));
+        match cli.command {
+            Some(Cmd::Command { what, timeout_ms }) => (cli.prefix, what, timeout_ms),
+            None => panic!("{args:?}: no command"),
+        }
+    }
+
+    #[test]
+    fn command_options_go_before_or_after_the_sub_commands_arguments() {
+        for args in [
+            &["command", "arm", "--timeout-ms", "750", "--prefix", "p"][..],
+            &["command", "--timeout-ms", "750", "arm", "--prefix", "p"][..],
+            &["--prefix", "p", "command", "--timeout-ms", "750", "arm"][..],
+            &["command", "--prefix", "p", "arm", "--timeout-ms", "750"][..],
+        ] {
+            let (prefix, what, timeout) = command_of(args);
+            assert!(matches!(what, What::Arm), "{args:?}: {what:?}");
+            assert_eq!((prefix.as_str(), timeout), ("p", 750), "{args:?}");
+        }
+        for args in [
+            &["command", "velocity", "0.2", "-0.1", "--timeout-ms", "90"][..],
+            &["command", "velocity", "--timeout-ms", "90", "0.2", "-0.1"][..],
+            &["command", "--timeout-ms", "90", "velocity", "0.2", "-0.1"][..],
+        ] {
+            let (_, what, timeout) = command_of(args);
+            assert!(
+                matches!(what, What::Velocity { v, omega } if v == 0.2 && omega == -0.1),
+                "{args:?}: {what:?}"
+            );
+            assert_eq!(timeout, 90, "{args:?}");
+        }
+        let (prefix, what, timeout) = command_of(&["command", "estop"]);
+        assert!(matches!(what, What::Estop));
+        assert_eq!((prefix.as_str(), timeout), (DEFAULT_PREFIX, 2000));
+    }
 }
