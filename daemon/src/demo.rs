@@ -156,7 +156,8 @@ pub fn run(args: DemoArgs) -> Result<()> {
     // `shm` is a bus of the demo's own; anything else is a bus like every program's `--bus`.
     let bus = match args.bus.as_str() {
         "shm" => BusSpec::Shm(format!("demo-{}", std::process::id())),
-        other => BusSpec::parse(other).map_err(|e| anyhow!("--bus: {e} (or shm)"))?,
+        other => BusSpec::parse(other)
+            .map_err(|e| anyhow!("--bus: {e}; or --bus shm for a bus of the demo's own"))?,
     };
     if let BusSpec::Can(iface) = &bus {
         if !Path::new("/sys/class/net").join(iface).exists() {

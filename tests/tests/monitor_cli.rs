@@ -220,7 +220,7 @@ fn a_bad_timeout_is_a_usage_error_naming_the_option_in_either_place() {
     for args in [
         &["command", "arm", "--timeout-ms", "soon"][..],
         &["command", "--timeout-ms", "soon", "arm"][..],
-        &["command", "velocity", "0", "0", "--timeout-ms", "-1"][..],
+        &["command", "velocity", "0", "0", "--timeout-ms", "3.5"][..],
     ] {
         let out = monitor(args);
         assert_eq!(out.status.code(), Some(2), "{args:?}: {}", text(&out));
