@@ -75,35 +75,52 @@ pub const MAX_CAN_IFACE_LEN: usize = 15;
 /// Longest shm bus name (the same bound as an IPC instance prefix).
 pub const MAX_SHM_NAME_LEN: usize = 64;
 
+/// What one back-end accepts as a name.
+struct NameRule {
+    kind: &'static str,
+    max: usize,
+    allowed: fn(char) -> bool,
+    allowed_text: &'static str,
+}
+
+impl NameRule {
+    fn check(&self, name: &str) -> Result<(), BusNameError> {
+        if name.is_empty() {
+            return Err(BusNameError::Empty);
+        }
+        if name.len() > self.max {
+            return Err(BusNameError::TooLong {
+                kind: self.kind,
+                name: name.to_string(),
+                len: name.len(),
+                max: self.max,
+            });
+        }
+        if let Some(bad) = name.chars().find(|&c| !(self.allowed)(c)) {
+            return Err(BusNameError::Character {
+                kind: self.kind,
+                name: name.to_string(),
+                bad,
+                allowed: self.allowed_text,
+            });
+        }
+        Ok(())
+    }
+}
+
 /// Checks a SocketCAN interface name the way the kernel's `dev_valid_name` does: 1 to 15
 /// bytes, not `.` or `..`, no `/`, `:` or whitespace (and, here, printable ASCII only, so
 /// that error messages and logs show it as typed).
 pub fn check_can_iface(name: &str) -> Result<(), BusNameError> {
-    const KIND: &str = "CAN interface";
-    if name.is_empty() {
-        return Err(BusNameError::Empty);
+    NameRule {
+        kind: "CAN interface",
+        max: MAX_CAN_IFACE_LEN,
+        allowed: |c| c.is_ascii_graphic() && c != '/' && c != ':',
+        allowed_text: "use printable ASCII without '/', ':' or spaces",
     }
-    if name.len() > MAX_CAN_IFACE_LEN {
-        return Err(BusNameError::TooLong {
-            kind: KIND,
-            name: name.to_string(),
-            len: name.len(),
-            max: MAX_CAN_IFACE_LEN,
-        });
-    }
+    .check(name)?;
     if name == "." || name == ".." {
         return Err(BusNameError::Dots(name.to_string()));
-    }
-    if let Some(bad) = name
-        .chars()
-        .find(|&c| !c.is_ascii_graphic() || c == '/' || c == ':')
-    {
-        return Err(BusNameError::Character {
-            kind: KIND,
-            name: name.to_string(),
-            bad,
-            allowed: "use printable ASCII without '/', ':' or spaces",
-        });
     }
     Ok(())
 }
@@ -112,30 +129,13 @@ pub fn check_can_iface(name: &str) -> Result<(), BusNameError> {
 /// iceoryx2 service name `balanced/bus/NAME`, where `/` would nest and other characters
 /// invite confusion between buses).
 pub fn check_shm_name(name: &str) -> Result<(), BusNameError> {
-    const KIND: &str = "shm bus";
-    if name.is_empty() {
-        return Err(BusNameError::Empty);
+    NameRule {
+        kind: "shm bus",
+        max: MAX_SHM_NAME_LEN,
+        allowed: |c| c.is_ascii_alphanumeric() || c == '-' || c == '_',
+        allowed_text: "use letters, digits, '-' and '_'",
     }
-    if name.len() > MAX_SHM_NAME_LEN {
-        return Err(BusNameError::TooLong {
-            kind: KIND,
-            name: name.to_string(),
-            len: name.len(),
-            max: MAX_SHM_NAME_LEN,
-        });
-    }
-    if let Some(bad) = name
-        .chars()
-        .find(|&c| !(c.is_ascii_alphanumeric() || c == '-' || c == '_'))
-    {
-        return Err(BusNameError::Character {
-            kind: KIND,
-            name: name.to_string(),
-            bad,
-            allowed: "use letters, digits, '-' and '_'",
-        });
-    }
-    Ok(())
+    .check(name)
 }
 
 /// Why a bus could not be opened.

@@ -68,17 +68,21 @@ fn assert_refused(what: &str, code: Option<i32>, stderr: &str, bus: &str, words:
     );
 }
 
+/// `exe run --config deploy/config/CONFIG --bus BUS` exits 2 at once, naming the bus.
+fn bus_option_is_a_usage_error(exe: &Path, config: &str, bus: &str, words: &str) {
+    let config = format!("deploy/config/{config}");
+    let (code, err) = run_quick(exe, &["run", "--config", &config, "--bus", bus]);
+    let what = format!("{} run --bus", exe.display());
+    assert_refused(&what, code, &err, bus, words);
+    assert_eq!(code, Some(2), "{what}: a usage error: {err}");
+}
+
 #[test]
 fn the_daemon_refuses_bad_bus_names_on_the_command_line_in_its_config_and_in_the_demo() {
     let balanced = binary("balanced");
     let scratch = scratch("bad_bus_daemon");
     for &(bus, words) in BAD {
-        let (code, err) = run_quick(
-            &balanced,
-            &["run", "--config", "deploy/config/paper.toml", "--bus", bus],
-        );
-        assert_refused("balanced run --bus", code, &err, bus, words);
-        assert_eq!(code, Some(2), "a usage error: {err}");
+        bus_option_is_a_usage_error(&balanced, "paper.toml", bus, words);
 
         let cfg = config(
             &scratch,
@@ -125,12 +129,7 @@ fn the_simulator_and_the_bus_tool_refuse_bad_bus_names() {
     let sim = binary("balanced-sim");
     let tool = binary("balanced-bus");
     for &(bus, words) in BAD {
-        let (code, err) = run_quick(
-            &sim,
-            &["run", "--config", "deploy/config/sim.toml", "--bus", bus],
-        );
-        assert_refused("balanced-sim run --bus", code, &err, bus, words);
-        assert_eq!(code, Some(2), "a usage error: {err}");
+        bus_option_is_a_usage_error(&sim, "sim.toml", bus, words);
 
         for args in [
             vec!["dump", bus],

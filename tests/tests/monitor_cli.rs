@@ -32,6 +32,14 @@ fn text(out: &Output) -> String {
     )
 }
 
+fn reaches(collector: &Collector, mode: Mode, daemon: &Proc) {
+    assert!(
+        collector.wait_for_mode(mode, Duration::from_secs(10)),
+        "not {mode} within 10 s\n{}",
+        daemon.log()
+    );
+}
+
 /// Runs one command; asserts it was accepted and its answer names `kind`.
 fn accepted(args: &[&str], kind: &str) {
     let out = monitor(args);
@@ -108,11 +116,7 @@ fn every_once_shows_the_last_event_and_documented_command_forms_work_either_way_
         &[],
     );
     let collector = Collector::start(&name, Duration::from_secs(20));
-    assert!(
-        collector.wait_for_mode(Mode::Running, Duration::from_secs(10)),
-        "{}",
-        daemon.log()
-    );
+    reaches(&collector, Mode::Running, &daemon);
     std::thread::sleep(Duration::from_millis(500));
 
     // Running for a while: the last transition is long past when each monitor attaches.
@@ -170,21 +174,13 @@ fn every_once_shows_the_last_event_and_documented_command_forms_work_either_way_
         ],
         "Disarm",
     );
-    assert!(
-        collector.wait_for_mode(Mode::Disarmed, Duration::from_secs(10)),
-        "{}",
-        daemon.log()
-    );
+    reaches(&collector, Mode::Disarmed, &daemon);
     // Exactly as the docs write it.
     accepted(
         &["command", "arm", "--prefix", &name, "--timeout-ms", "3000"],
         "Arm",
     );
-    assert!(
-        collector.wait_for_mode(Mode::Running, Duration::from_secs(10)),
-        "{}",
-        daemon.log()
-    );
+    reaches(&collector, Mode::Running, &daemon);
     accepted(
         &[
             "command",
@@ -196,11 +192,7 @@ fn every_once_shows_the_last_event_and_documented_command_forms_work_either_way_
         ],
         "EStop",
     );
-    assert!(
-        collector.wait_for_mode(Mode::Disarmed, Duration::from_secs(10)),
-        "{}",
-        daemon.log()
-    );
+    reaches(&collector, Mode::Disarmed, &daemon);
 
     // The newest transition is now the e-stop's; the monitors show that one, not an older one.
     std::thread::sleep(Duration::from_millis(200));
