@@ -116,6 +116,8 @@ fn log_event(e: &EventSample) {
 
 /// Runs the daemon until SIGTERM/SIGINT. Returns once the drives have been told to idle.
 pub fn run(cfg: DaemonConfig, bus_override: Option<BusSpec>) -> Result<()> {
+    // One daemon per prefix, refused before anything touches the bus or IPC; held until return.
+    let _instance = ipc_types::instance::InstanceLock::acquire(&cfg.ipc.prefix)?;
     let control = &cfg.control;
     let report = gaincheck::check(&Model::new(control.robot), &control.gains, control.period());
     if let Some(fault) = report.faults.first() {

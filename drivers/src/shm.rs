@@ -20,13 +20,13 @@ use core::sync::atomic::{AtomicU32, Ordering};
 use core::time::Duration;
 use std::time::Instant;
 
-use iceoryx2::node::NodeCreationFailure;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::service::builder::publish_subscribe::{
     PublishSubscribeOpenError, PublishSubscribeOpenOrCreateError,
 };
+use ipc_types::IpcError;
 use thiserror::Error;
 
 use crate::bus::{BusState, BusStats, CanBus, RecvError, SendError};
@@ -158,9 +158,9 @@ pub enum ShmOpenError {
         /// Size it was opened with.
         max_nodes: usize,
     },
-    /// The iceoryx2 node could not be created.
-    #[error("cannot create iceoryx2 node: {0:?}")]
-    Node(NodeCreationFailure),
+    /// The iceoryx2 root or node could not be used.
+    #[error(transparent)]
+    Ipc(IpcError),
     /// Any other iceoryx2 failure.
     #[error("cannot open shm bus {service:?}: {detail}")]
     Other {
@@ -287,18 +287,6 @@ fn map_open_error(
     }
 }
 
-/// Whether this process may enter and write iceoryx2's root directory (or it does not exist
-/// yet, so it will create it).
-fn iceoryx2_root_accessible() -> bool {
-    let root = Config::global_config().global.root_path().to_string();
-    let Ok(c) = std::ffi::CString::new(root.as_str()) else {
-        return true;
-    };
-    // SAFETY: valid NUL-terminated path.
-    let ok = unsafe { libc::access(c.as_ptr(), libc::W_OK | libc::X_OK) } == 0;
-    ok || !std::path::Path::new(&root).exists()
-}
-
 impl ShmBus {
     /// Joins the bus `bus` (service `balanced/bus/<bus>`) as endpoint `endpoint`, creating the
     /// bus if nobody has yet. Removes the leftovers of dead nodes first.
@@ -306,24 +294,11 @@ impl ShmBus {
         let service = format!("{SERVICE_PREFIX}{bus}");
         let service_name =
             ServiceName::new(&service).map_err(|_| ShmOpenError::InvalidName(service.clone()))?;
-        let node_name =
-            NodeName::new(endpoint).map_err(|_| ShmOpenError::InvalidName(endpoint.to_owned()))?;
-        let node = NodeBuilder::new()
-            .name(&node_name)
-            // The daemon owns signal handling; iceoryx2 must not install its own handlers.
-            .signal_handling_mode(SignalHandlingMode::Disabled)
-            .create::<Svc>()
-            .map_err(|e| match e {
-                NodeCreationFailure::InsufficientPermissions => ShmOpenError::PermissionDenied {
-                    service: service.clone(),
-                },
-                // iceoryx2 reports an unreadable root directory (another user's) as an internal
-                // error; tell the two apart so the message names the real cause.
-                _ if !iceoryx2_root_accessible() => ShmOpenError::PermissionDenied {
-                    service: service.clone(),
-                },
-                other => ShmOpenError::Node(other),
-            })?;
+        // The same iceoryx2 root as every other balanced process (ipc_types::root).
+        let node = ipc_types::services::node_without_cleanup(endpoint).map_err(|e| match e {
+            IpcError::InvalidName(name) => ShmOpenError::InvalidName(name),
+            other => ShmOpenError::Ipc(other),
+        })?;
         let cleaned = node.try_cleanup_dead_nodes();
 
         let port_slots = cfg.max_nodes.max(1);

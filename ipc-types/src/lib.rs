@@ -3,7 +3,9 @@
 //! Every process must be built against the same iceoryx2 version (the workspace pins one).
 
 pub mod histogram;
+pub mod instance;
 pub mod payloads;
+pub mod root;
 pub mod services;
 pub mod text;
 

@@ -11,6 +11,7 @@ use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::{publish_subscribe, request_response};
 use thiserror::Error;
 
+use crate::root::{IpcRoot, RootError};
 use crate::payloads::{
     CommandRequest, CommandResponse, EventSample, LoopStatsSample, ObserverSample, StateSample,
     TruthSample,
@@ -38,12 +39,19 @@ pub enum IpcError {
     InvalidPrefix(String),
     #[error("invalid iceoryx2 name {0:?}")]
     InvalidName(String),
-    #[error("cannot create iceoryx2 node: {0:?}")]
-    Node(NodeCreationFailure),
-    #[error("no permission to use iceoryx2's directory {root}: it belongs to another user (the daemon's services are private to its user; run as that user)")]
-    NotPermitted { root: String },
-    #[error("service {service:?} does not exist (is the daemon running with prefix {prefix:?}?)")]
-    NotRunning { service: String, prefix: String },
+    #[error(transparent)]
+    Root(#[from] RootError),
+    #[error("cannot create iceoryx2 node under {root}: {failure:?}")]
+    Node {
+        failure: NodeCreationFailure,
+        root: String,
+    },
+    #[error("service {service:?} does not exist under {root}: is the daemon running with prefix {prefix:?}, as this user?")]
+    NotRunning {
+        service: String,
+        prefix: String,
+        root: String,
+    },
     #[error("no permission to open service {service:?}: it belongs to another user")]
     PermissionDenied { service: String },
     #[error("cannot open service {service:?}: {detail}")]
@@ -128,42 +136,30 @@ topic!(LoopStatsSample, 1, loop_stats);
 topic!(EventSample, EVENT_HISTORY, events);
 topic!(TruthSample, 1, truth);
 
-/// A node for a balanced process. Signal handling stays with the process; dead nodes' leftovers
-/// are removed first so that a crash leaves nothing that blocks this start.
+/// A node for a balanced process, under this installation's iceoryx2 root
+/// ([`crate::root`]). Signal handling stays with the process; dead nodes' leftovers are removed
+/// first so that a crash leaves nothing that blocks this start.
 pub fn node(name: &str) -> Result<Node<Svc>, IpcError> {
-    let node_name = NodeName::new(name).map_err(|_| IpcError::InvalidName(name.to_string()))?;
-    let node = NodeBuilder::new()
-        .name(&node_name)
-        .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<Svc>()
-        .map_err(|e| {
-            let root = Config::global_config().global.root_path().to_string();
-            // iceoryx2 reports a directory it may not write as an internal error: say what it is.
-            if !writable(&root) {
-                IpcError::NotPermitted { root }
-            } else {
-                IpcError::Node(e)
-            }
-        })?;
+    let node = node_without_cleanup(name)?;
     node.try_cleanup_dead_nodes();
     Ok(node)
 }
 
-/// Whether this process may create entries in `dir` (or `dir` does not exist yet).
-fn writable(dir: &str) -> bool {
-    let path = std::path::Path::new(dir);
-    if !path.exists() {
-        return true;
-    }
-    // Probing with a file is what counts: permission bits, ACLs and read-only mounts alike.
-    let probe = path.join(format!(".balanced-probe-{}", std::process::id()));
-    match std::fs::File::create(&probe) {
-        Ok(_) => {
-            let _ = std::fs::remove_file(&probe);
-            true
-        }
-        Err(_) => false,
-    }
+/// [`node`] without the cleanup of dead nodes, for a caller that counts what it cleans.
+pub fn node_without_cleanup(name: &str) -> Result<Node<Svc>, IpcError> {
+    let node_name = NodeName::new(name).map_err(|_| IpcError::InvalidName(name.to_string()))?;
+    let root = IpcRoot::get()?;
+    root.ensure()?;
+    root.refuse_foreign_shm()?;
+    NodeBuilder::new()
+        .config(root.iceoryx2())
+        .name(&node_name)
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<Svc>()
+        .map_err(|e| IpcError::Node {
+            failure: e,
+            root: root.describe(),
+        })
 }
 
 fn service_name(name: &str) -> Result<ServiceName, IpcError> {
@@ -175,6 +171,7 @@ fn open_error(service: &str, names: &ServiceNames, detail: String) -> IpcError {
         IpcError::NotRunning {
             service: service.to_string(),
             prefix: names.prefix().to_string(),
+            root: crate::root::describe_current(),
         }
     } else if detail.contains("InsufficientPermissions") {
         IpcError::PermissionDenied {

@@ -21,7 +21,8 @@ use ipc_types::IpcError;
 #[derive(Debug, thiserror::Error)]
 pub enum MonitorError {
     #[error(
-        "no balanced services with prefix {prefix:?}: is the daemon running (with ipc.prefix = {prefix:?}), and as this user?"
+        "no balanced services with prefix {prefix:?} under {}: is the daemon running (with ipc.prefix = {prefix:?}), and as this user?",
+        ipc_types::root::describe_current()
     )]
     NotRunning { prefix: String },
     #[error(transparent)]
