@@ -45,6 +45,10 @@ fn one<'a>(entries: &'a [(String, String, String)], section: &str, key: &str) ->
     }
 }
 
+fn unit_text() -> String {
+    read("deploy/systemd/balanced.service")
+}
+
 fn systemd_analyze(args: &[&str]) -> Output {
     match Command::new("systemd-analyze").args(args).output() {
         Ok(out) => out,
@@ -149,16 +153,20 @@ fn the_unit_has_what_real_time_and_iceoryx2_need() {
         "RestrictRealtime= refuses SCHED_FIFO"
     );
 
-    // iceoryx2: shared memory and /tmp/iceoryx2 shared with clients outside the unit.
+    // iceoryx2: the shared memory is shared with clients outside the unit; the registry lives
+    // in the private root (checked in detail below), nothing in /tmp.
     assert_eq!(one(&e, s, "RemoveIPC"), "no");
-    assert_eq!(one(&e, s, "PrivateTmp"), "no");
+    assert_eq!(one(&e, s, "PrivateTmp"), "yes");
     assert!(
         values(&e, s, "DynamicUser").iter().all(|v| *v == "no"),
         "DynamicUser= implies RemoveIPC=yes"
     );
     let rw = values(&e, s, "ReadWritePaths").join(" ");
     assert!(rw.split_whitespace().any(|p| p == "/dev/shm"), "{rw}");
-    assert!(rw.split_whitespace().any(|p| p == "/tmp/iceoryx2"), "{rw}");
+    assert!(
+        !rw.contains("/tmp") && !unit_text().contains("1777"),
+        "no world-writable iceoryx2 directory any more: {rw}"
+    );
 
     // Hardening.
     assert_eq!(one(&e, s, "NoNewPrivileges"), "yes");
@@ -268,4 +276,156 @@ fn the_udev_rule_gives_the_service_group_the_pm_qos_device() {
         daemon::config::DaemonConfig::load(&repo_file("deploy/config/balanced.toml")).unwrap();
     assert_eq!(cfg.rt.cpu_dma_latency_us, Some(0));
     assert!(cfg.rt.exclusive_cpu);
+}
+
+/// The root-path of the shipped iceoryx2 config, as every balanced process parses it.
+fn shipped_root() -> PathBuf {
+    let root = ipc_types::root::IpcRoot::from_file(
+        &repo_file("deploy/iceoryx2/iceoryx2.toml"),
+        ipc_types::root::ConfigSource::UserDefault,
+    )
+    .expect("the shipped iceoryx2 config parses");
+    root.dir().to_path_buf()
+}
+
+#[test]
+fn the_iceoryx2_root_is_created_for_the_service_user_alone() {
+    let e = entries(&unit_text());
+    let s = "Service";
+    let user = one(&e, s, "User");
+    // Every process of the unit reads the installed config, named explicitly.
+    assert_eq!(
+        one(&e, s, "Environment"),
+        format!(
+            "{}={}",
+            ipc_types::root::CONFIG_ENV,
+            ipc_types::root::SYSTEM_CONFIG
+        )
+    );
+    let root = shipped_root();
+    let rel = root
+        .strip_prefix("/run")
+        .expect("the root is under /run, where RuntimeDirectory= creates it");
+    let rel = rel.to_str().unwrap().trim_end_matches('/');
+    let runtime: Vec<_> = one(&e, s, "RuntimeDirectory").split_whitespace().collect();
+    assert!(runtime.contains(&rel), "{runtime:?} lacks {rel}");
+    assert_eq!(one(&e, s, "RuntimeDirectoryMode"), "0700");
+    // Kept across restarts: monitors attached as the user keep their registry entries.
+    assert_eq!(one(&e, s, "RuntimeDirectoryPreserve"), "yes");
+
+    // tmpfiles makes the same directory, and each above it up to /run, at boot: the user's,
+    // writable by nobody else.
+    let tmpfiles = read("deploy/systemd/balanced.tmpfiles.conf");
+    let lines: Vec<Vec<&str>> = tmpfiles
+        .lines()
+        .map(str::trim)
+        .filter(|l| !l.is_empty() && !l.starts_with('#'))
+        .map(|l| l.split_whitespace().collect())
+        .collect();
+    let mut dir = root.as_path();
+    while dir != std::path::Path::new("/run") {
+        let line = lines
+            .iter()
+            .find(|l| std::path::Path::new(l[1]) == dir)
+            .unwrap_or_else(|| panic!("tmpfiles does not create {}", dir.display()));
+        assert_eq!(line[0], "d", "{line:?}");
+        let mode = u32::from_str_radix(line[2], 8).unwrap();
+        assert_eq!(mode & 0o022, 0, "{line:?} is writable by others");
+        assert_eq!(line[3], user, "{line:?}");
+        dir = dir.parent().unwrap();
+    }
+    assert!(
+        lines.iter().all(|l| !l[1].starts_with("/tmp")),
+        "{lines:?}"
+    );
+}
+
+#[test]
+fn the_sandbox_keeps_only_the_device_and_sockets_the_daemon_uses() {
+    let e = entries(&unit_text());
+    let s = "Service";
+    assert_eq!(one(&e, s, "PrivateDevices"), "yes");
+    // The PM QoS device is the one device node the daemon opens; the private /dev needs it
+    // bound in and allowed.
+    let dev = daemon::rt::CPU_DMA_LATENCY;
+    assert_eq!(one(&e, s, "BindPaths"), dev);
+    assert_eq!(one(&e, s, "DeviceAllow"), format!("{dev} rw"));
+    assert_eq!(one(&e, s, "PrivateMounts"), "yes");
+    assert_eq!(one(&e, s, "IPAddressDeny"), "any");
+    assert_eq!(one(&e, s, "ProcSubset"), "pid");
+    assert_eq!(one(&e, s, "UMask"), "0077");
+    // CAN sockets exist only in the host's network namespace.
+    assert!(values(&e, s, "PrivateNetwork").iter().all(|v| *v == "no"));
+    assert!(values(&e, s, "PrivateUsers").iter().all(|v| *v == "no"));
+}
+
+/// The figure recorded in docs/daemon.md ("Exposure").
+const RECORDED_EXPOSURE: f64 = 1.6;
+
+#[test]
+fn the_exposure_score_is_the_one_recorded() {
+    let dir = std::env::temp_dir().join(format!("balanced-unit-score-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let unit = dir.join("balanced.service");
+    std::fs::write(&unit, unit_text()).unwrap();
+    let out = systemd_analyze(&["security", "--offline=yes", unit.to_str().unwrap()]);
+    let _ = std::fs::remove_dir_all(&dir);
+    let text = String::from_utf8_lossy(&out.stdout).to_string() + &String::from_utf8_lossy(&out.stderr);
+    let score: f64 = text
+        .lines()
+        .find_map(|l| l.split("Overall exposure level for balanced.service:").nth(1))
+        .and_then(|rest| rest.split_whitespace().next())
+        .and_then(|v| v.parse().ok())
+        .unwrap_or_else(|| panic!("no exposure level in: {text}"));
+    assert!(
+        score <= RECORDED_EXPOSURE,
+        "exposure {score} is worse than the {RECORDED_EXPOSURE} recorded in docs/daemon.md"
+    );
+    let doc = read("docs/daemon.md");
+    assert!(
+        doc.contains(&format!("exposure {RECORDED_EXPOSURE}")),
+        "docs/daemon.md does not record the exposure {RECORDED_EXPOSURE}"
+    );
+}
+
+#[test]
+fn operators_get_exactly_the_monitor_and_the_logger_as_the_service_user() {
+    let path = repo_file("deploy/sudoers/balanced-operators");
+    let out = match Command::new("visudo")
+        .args(["-c", "-f", path.to_str().unwrap()])
+        .output()
+    {
+        Ok(out) => out,
+        Err(e) => panic!("cannot run visudo ({e}): install the `sudo` package"),
+    };
+    assert!(
+        out.status.success(),
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = read("deploy/sudoers/balanced-operators");
+    let rules: Vec<&str> = text
+        .lines()
+        .map(str::trim)
+        .filter(|l| !l.is_empty() && !l.starts_with('#'))
+        .collect();
+    let user = one(&entries(&unit_text()), "Service", "User").to_string();
+    assert_eq!(
+        rules,
+        [
+            "Cmnd_Alias BALANCED_CLIENTS = /usr/local/bin/balanced-monitor, /usr/local/bin/balanced-log",
+            &format!("%balanced-operators ALL = ({user}) NOPASSWD: BALANCED_CLIENTS"),
+        ],
+        "the drop-in grants more (or less) than the two clients as {user}"
+    );
+    // The environment is not kept: a sudo'd client reads the installed iceoryx2 config.
+    assert!(!text.contains("env_keep") && !text.contains("SETENV"));
+    let sysusers = read("deploy/systemd/balanced.sysusers.conf");
+    assert!(
+        sysusers
+            .lines()
+            .any(|l| l.split_whitespace().take(2).eq(["g", "balanced-operators"])),
+        "sysusers creates no balanced-operators group"
+    );
 }

@@ -130,6 +130,19 @@ pub enum RootError {
         config: ConfigSource,
     },
     #[error(
+        "iceoryx2 root {root} is out of reach: {dir} belongs to user {owner}, but this process \
+         runs as {me}: the daemon's services are private to its user (operators: `sudo -u \
+         {owner_name} balanced-monitor`; config: {config})"
+    )]
+    OutOfReach {
+        root: PathBuf,
+        dir: PathBuf,
+        owner: User,
+        owner_name: String,
+        me: User,
+        config: ConfigSource,
+    },
+    #[error(
         "iceoryx2 root {dir} is writable by users other than its owner {owner} (mode {mode:04o}): \
          anyone could create, block or delete the daemon's services there; make it {owner}'s \
          alone (config: {config})"
@@ -313,6 +326,7 @@ impl IpcRoot {
     /// in it and its ancestors cannot be changed by any other user.
     pub fn ensure(&self) -> Result<(), RootError> {
         let me = current_user();
+        self.reachable(me)?;
         if !self.dir.exists() {
             DirBuilder::new()
                 .recursive(true)
@@ -376,6 +390,33 @@ impl IpcRoot {
             }
         }
         Ok(())
+    }
+
+    /// Fails naming the owner of the first directory on the way to the root that this user
+    /// may not enter (an operator's process outside the daemon's user, typically).
+    fn reachable(&self, me: User) -> Result<(), RootError> {
+        match std::fs::metadata(&self.dir) {
+            Err(e) if e.kind() == std::io::ErrorKind::PermissionDenied => {}
+            _ => return Ok(()),
+        }
+        let blocking = self
+            .dir
+            .ancestors()
+            .skip(1)
+            .find_map(|a| std::fs::metadata(a).ok().map(|m| (a, m)));
+        let Some((visible, meta)) = blocking else {
+            return Ok(());
+        };
+        // The deepest directory this user can see is the one it cannot enter.
+        let owner = User(meta.uid());
+        Err(RootError::OutOfReach {
+            root: self.dir.clone(),
+            dir: visible.to_path_buf(),
+            owner,
+            owner_name: user_name(owner.0).unwrap_or_else(|| format!("#{}", owner.0)),
+            me,
+            config: self.source.clone(),
+        })
     }
 
     /// Files in /dev/shm under this installation's prefix that another user owns. Only such a
