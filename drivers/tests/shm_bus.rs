@@ -196,8 +196,22 @@ fn other_users_bus_is_refused_with_a_clear_error() {
     use std::os::unix::process::CommandExt;
     let bus = bus_name("perm");
     let _mine = open(&bus, "owner", ShmBusConfig::default());
+    // nobody pointed at this user's iceoryx2 root (by default it would get a root of its own
+    // and never meet this bus at all).
+    let root = ipc_types::root::IpcRoot::get().unwrap();
+    let config = std::env::temp_dir().join(format!("balanced-perm-{}.toml", std::process::id()));
+    std::fs::write(
+        &config,
+        format!(
+            "[global]\nroot-path = \"{}\"\nprefix = \"{}\"\n",
+            root.dir().display(),
+            root.prefix()
+        ),
+    )
+    .unwrap();
     let out = Command::new(env!("CARGO_BIN_EXE_balanced-bus"))
         .args(["send", &format!("shm:{bus}"), "123#01"])
+        .env(ipc_types::root::CONFIG_ENV, &config)
         .uid(65534)
         .gid(65534)
         .stdout(Stdio::piped())
@@ -206,8 +220,12 @@ fn other_users_bus_is_refused_with_a_clear_error() {
         .expect("spawn as nobody");
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success(), "another user joined a private bus");
+    let _ = std::fs::remove_file(&config);
+    // The message names the root and both users.
     assert!(
-        err.contains("no permission to open shm bus"),
+        err.contains(root.dir().to_str().unwrap())
+            && err.contains("root (uid 0)")
+            && err.contains("nobody (uid 65534)"),
         "unclear error: {err}"
     );
 }

@@ -199,8 +199,11 @@ fn another_user_cannot_command_the_daemon() {
         .expect("setpriv (util-linux) runs");
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(1), "{stderr}");
+    // Its own iceoryx2 root has no daemon; the message names that root and the user.
     assert!(
-        stderr.contains("no permission") && stderr.contains("another user"),
+        stderr.contains("no balanced services")
+            && stderr.contains("/tmp/balanced-65534/iceoryx2")
+            && stderr.contains("nobody (uid 65534)"),
         "{stderr}"
     );
     std::thread::sleep(Duration::from_millis(300));

@@ -504,13 +504,14 @@ fn a_second_daemon_on_the_same_prefix_is_refused_before_the_bus() {
     );
     assert!(!said.contains("ExceedsMaxSupportedServers"), "{said}");
     println!("second daemon refused after {:?}", started.elapsed());
+    std::thread::sleep(Duration::from_millis(300));
     let rec = collector.finish();
-    assert!(rec
-        .states
-        .iter()
-        .rev()
-        .take(200)
-        .all(|s| s.mode == ipc_types::Mode::Running.code()));
+    let modes: Vec<u8> = rec.states.iter().rev().take(200).map(|s| s.mode).collect();
+    assert!(
+        modes.len() == 200 && modes.iter().all(|m| *m == ipc_types::Mode::Running.code()),
+        "the first daemon was disturbed: {modes:?}\n{}",
+        daemon.log()
+    );
     daemon.signal(libc::SIGTERM);
     assert!(daemon.wait(Duration::from_secs(10)).is_some_and(|s| s.success()));
 }
