@@ -17,6 +17,14 @@ if ! command -v systemd-analyze >/dev/null 2>&1; then
     apt-get install -y -q --no-install-recommends systemd >/dev/null
 fi
 
+# sudo and visudo: the operator tests go through the shipped sudoers drop-in with real sudo.
+if ! command -v sudo >/dev/null 2>&1 || ! command -v visudo >/dev/null 2>&1; then
+    echo "== installing sudo (for the operator tests)"
+    export DEBIAN_FRONTEND=noninteractive
+    apt-get update -q >/dev/null
+    apt-get install -y -q --no-install-recommends sudo >/dev/null
+fi
+
 echo "== cargo fmt --check"
 cargo fmt --all -- --check
 

@@ -334,10 +334,7 @@ fn the_iceoryx2_root_is_created_for_the_service_user_alone() {
         assert_eq!(line[3], user, "{line:?}");
         dir = dir.parent().unwrap();
     }
-    assert!(
-        lines.iter().all(|l| !l[1].starts_with("/tmp")),
-        "{lines:?}"
-    );
+    assert!(lines.iter().all(|l| !l[1].starts_with("/tmp")), "{lines:?}");
 }
 
 #[test]
@@ -370,10 +367,14 @@ fn the_exposure_score_is_the_one_recorded() {
     std::fs::write(&unit, unit_text()).unwrap();
     let out = systemd_analyze(&["security", "--offline=yes", unit.to_str().unwrap()]);
     let _ = std::fs::remove_dir_all(&dir);
-    let text = String::from_utf8_lossy(&out.stdout).to_string() + &String::from_utf8_lossy(&out.stderr);
+    let text =
+        String::from_utf8_lossy(&out.stdout).to_string() + &String::from_utf8_lossy(&out.stderr);
     let score: f64 = text
         .lines()
-        .find_map(|l| l.split("Overall exposure level for balanced.service:").nth(1))
+        .find_map(|l| {
+            l.split("Overall exposure level for balanced.service:")
+                .nth(1)
+        })
         .and_then(|rest| rest.split_whitespace().next())
         .and_then(|v| v.parse().ok())
         .unwrap_or_else(|| panic!("no exposure level in: {text}"));

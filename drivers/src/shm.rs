@@ -160,7 +160,7 @@ pub enum ShmOpenError {
     },
     /// The iceoryx2 root or node could not be used.
     #[error(transparent)]
-    Ipc(IpcError),
+    Ipc(Box<IpcError>),
     /// Any other iceoryx2 failure.
     #[error("cannot open shm bus {service:?}: {detail}")]
     Other {
@@ -297,7 +297,7 @@ impl ShmBus {
         // The same iceoryx2 root as every other balanced process (ipc_types::root).
         let node = ipc_types::services::node_without_cleanup(endpoint).map_err(|e| match e {
             IpcError::InvalidName(name) => ShmOpenError::InvalidName(name),
-            other => ShmOpenError::Ipc(other),
+            other => ShmOpenError::Ipc(Box::new(other)),
         })?;
         let cleaned = node.try_cleanup_dead_nodes();
 

@@ -124,7 +124,9 @@ fn dead_nodes_named(name: &str) -> usize {
     use iceoryx2::node::{NodeState, NodeView};
     use iceoryx2::prelude::*;
     let mut n = 0;
-    let config = ipc_types::root::IpcRoot::get().expect("iceoryx2 root").iceoryx2();
+    let config = ipc_types::root::IpcRoot::get()
+        .expect("iceoryx2 root")
+        .iceoryx2();
     Node::<ipc_threadsafe::Service>::list(config, |state| {
         if let NodeState::Dead(view) = &state {
             if view

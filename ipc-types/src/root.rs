@@ -355,7 +355,10 @@ impl IpcRoot {
             }
         }
         let mut dirs = vec![self.dir.clone()];
-        for sub in [self.config.global.node_dir(), self.config.global.service_dir()] {
+        for sub in [
+            self.config.global.node_dir(),
+            self.config.global.service_dir(),
+        ] {
             let sub = PathBuf::from(sub.to_string());
             if sub.exists() {
                 dirs.push(sub);
@@ -552,12 +555,9 @@ mod tests {
 
     #[test]
     fn an_endless_config_file_is_refused_by_size() {
-        let err = IpcRoot::from_file(Path::new("/dev/zero"), ConfigSource::UserDefault)
-            .unwrap_err();
-        assert!(
-            matches!(err, RootError::ConfigTooLarge { .. }),
-            "{err}"
-        );
+        let err =
+            IpcRoot::from_file(Path::new("/dev/zero"), ConfigSource::UserDefault).unwrap_err();
+        assert!(matches!(err, RootError::ConfigTooLarge { .. }), "{err}");
     }
 
     #[test]

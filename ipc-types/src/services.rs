@@ -11,11 +11,11 @@ use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::{publish_subscribe, request_response};
 use thiserror::Error;
 
-use crate::root::{IpcRoot, RootError};
 use crate::payloads::{
     CommandRequest, CommandResponse, EventSample, LoopStatsSample, ObserverSample, StateSample,
     TruthSample,
 };
+use crate::root::{IpcRoot, RootError};
 
 /// The iceoryx2 service flavour of every balanced process: inter-process, ports `Send`.
 pub type Svc = ipc_threadsafe::Service;

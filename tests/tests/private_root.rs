@@ -156,7 +156,8 @@ fn text(out: &Output) -> String {
 /// `exe args` as `uid` (its primary group, no supplementary groups but `groups`).
 fn as_user(uid: u32, groups: &[u32], exe: &Path) -> Command {
     let mut cmd = Command::new("setpriv");
-    cmd.arg(format!("--reuid={uid}")).arg(format!("--regid={uid}"));
+    cmd.arg(format!("--reuid={uid}"))
+        .arg(format!("--regid={uid}"));
     if groups.is_empty() {
         cmd.arg("--clear-groups");
     } else {
@@ -270,7 +271,9 @@ fn monitor_as_balanced(args: &[&str]) -> Command {
 }
 
 fn mode_of(prefix: &str) -> Result<String, String> {
-    mode_via(monitor_as_balanced(&["--once", "--json", "--prefix", prefix]))
+    mode_via(monitor_as_balanced(&[
+        "--once", "--json", "--prefix", prefix,
+    ]))
 }
 
 /// Waits up to `timeout` for the daemon of `prefix` to report `mode`.
@@ -349,7 +352,13 @@ fn an_impostor_started_first_gets_neither_the_prefix_nor_the_commands() {
     let cfg = config(&refused, "paper.toml", &[]);
     let out = run({
         let mut cmd = as_user(NOBODY, &[], &binary("balanced"));
-        cmd.args(["run", "--config", cfg.to_str().unwrap(), "--bus", &format!("shm:{name}")]);
+        cmd.args([
+            "run",
+            "--config",
+            cfg.to_str().unwrap(),
+            "--bus",
+            &format!("shm:{name}"),
+        ]);
         cmd
     });
     let said = text(&out);
@@ -377,7 +386,9 @@ fn an_impostor_started_first_gets_neither_the_prefix_nor_the_commands() {
     wait_mode(&name, "Running", Duration::from_secs(30))
         .unwrap_or_else(|e| panic!("{e}\n{}", real.logs()));
     // The owner's command reaches the real daemon, not the impostor.
-    let out = run(monitor_as_balanced(&["command", "disarm", "--prefix", &name]));
+    let out = run(monitor_as_balanced(&[
+        "command", "disarm", "--prefix", &name,
+    ]));
     assert!(out.status.success(), "{}", text(&out));
     wait_mode(&name, "Disarmed", Duration::from_secs(5)).unwrap();
     assert_eq!(impostor_mode().unwrap(), "Running");
@@ -412,7 +423,9 @@ fn another_user_can_neither_delete_the_services_nor_command_the_daemon() {
     );
     assert_eq!(mode_of(&name).unwrap(), "Running", "{}", system.logs());
     // The owner's e-stop still finds the daemon and stops the robot.
-    let out = run(monitor_as_balanced(&["command", "estop", "--prefix", &name]));
+    let out = run(monitor_as_balanced(&[
+        "command", "estop", "--prefix", &name,
+    ]));
     assert!(out.status.success(), "{}", text(&out));
     wait_mode(&name, "Disarmed", Duration::from_secs(5)).unwrap();
 }
@@ -457,7 +470,11 @@ fn an_operator_monitors_and_commands_through_the_drop_in() {
     // The operator's view, through sudo as it is documented.
     let out = operator(&[monitor, "--once", "--json", "--prefix", &name]);
     assert!(out.status.success(), "{}", text(&out));
-    assert!(String::from_utf8_lossy(&out.stdout).contains("\"Running\""), "{}", text(&out));
+    assert!(
+        String::from_utf8_lossy(&out.stdout).contains("\"Running\""),
+        "{}",
+        text(&out)
+    );
     let out = operator(&[monitor, "command", "disarm", "--prefix", &name]);
     assert!(out.status.success(), "{}", text(&out));
     wait_mode(&name, "Disarmed", Duration::from_secs(5)).unwrap();
@@ -513,7 +530,9 @@ fn a_second_daemon_on_the_same_prefix_is_refused_before_the_bus() {
         daemon.log()
     );
     daemon.signal(libc::SIGTERM);
-    assert!(daemon.wait(Duration::from_secs(10)).is_some_and(|s| s.success()));
+    assert!(daemon
+        .wait(Duration::from_secs(10))
+        .is_some_and(|s| s.success()));
 }
 
 /// A config naming a root of `uid`'s own under /tmp (in the sandbox's /tmp).
