@@ -15,7 +15,10 @@ use ipc_types::{Cause, EventSample, Mode, ObserverSample, StateSample};
 use crate::loop_stats::LoopStats;
 use crate::odometry::{Odometry, WheelReading};
 use crate::rt::{Clock, Tick};
-use crate::safety::{Decision, DriveStatus, Observation, Request, Safety, Thresholds};
+use crate::safety::{
+    CommandFrame, Decision, DriveStatus, ForeignFrame, ForeignHeard, Observation, Request, Safety,
+    Thresholds,
+};
 
 /// At most this many frames are taken from the bus per period, so that a flood cannot stretch
 /// a cycle; the rest wait for the next period.
@@ -71,6 +74,9 @@ pub struct CycleOutcome {
     pub mode: Mode,
     /// The loop has finished stopping; the caller should end the thread.
     pub exit: bool,
+    /// The last command frame for our drives that this loop did not send (the command thread
+    /// refuses arming with it).
+    pub foreign: Option<ForeignHeard>,
 }
 
 /// The loop's state across periods.
@@ -97,6 +103,24 @@ pub struct ControlLoop<B: CanBus> {
 /// reports the axis state but not the controller mode, so a lost Set_Controller_Mode would
 /// otherwise leave an axis in closed loop that ignores the torque set-points.
 pub const MODE_REFRESH_NS: u64 = 100_000_000;
+
+/// A command to one of our drives (decoding keeps only our nodes' frames) is another
+/// controller's: the bus never hands an endpoint the frames it sent itself.
+fn foreign_frame(m: &Message, can_id: u16) -> Option<ForeignFrame> {
+    let kind = match m {
+        Message::Estop { .. } => CommandFrame::Estop,
+        Message::SetAxisState { .. } => CommandFrame::SetAxisState,
+        Message::SetControllerMode { .. } => CommandFrame::SetControllerMode,
+        Message::SetInputTorque { .. } => CommandFrame::SetInputTorque,
+        Message::ClearErrors { .. } => CommandFrame::ClearErrors,
+        _ => return None,
+    };
+    Some(ForeignFrame {
+        kind,
+        can_id,
+        node: m.node()?.get(),
+    })
+}
 
 fn wheel_index(w: Wheel) -> usize {
     match w {
@@ -142,9 +166,11 @@ impl<B: CanBus> ControlLoop<B> {
         &mut self.bus
     }
 
-    /// Takes what arrived; returns when the last sensor frame was taken off the bus this period.
-    fn drain(&mut self, now: u64, clock: &impl Clock) -> Option<u64> {
+    /// Takes what arrived; returns when the last sensor frame was taken off the bus this period,
+    /// and the last foreign command frame.
+    fn drain(&mut self, now: u64, clock: &impl Clock) -> (Option<u64>, Option<ForeignFrame>) {
         let mut last_sensor = None;
+        let mut foreign = None;
         for _ in 0..MAX_FRAMES_PER_CYCLE {
             let frame = match self.bus.try_recv() {
                 Ok(Some(frame)) => frame,
@@ -160,6 +186,10 @@ impl<B: CanBus> ControlLoop<B> {
                     continue;
                 }
             };
+            if let Some(f) = foreign_frame(&message, frame.id().raw() as u16) {
+                foreign = Some(f);
+                continue;
+            }
             let s = &mut self.sensors;
             match message {
                 Message::ImuPitch {
@@ -206,11 +236,11 @@ impl<B: CanBus> ControlLoop<B> {
                         };
                     }
                 }
-                // Answers to requests and other nodes' commands carry nothing the loop uses.
+                // Answers to requests carry nothing the loop uses.
                 _ => {}
             }
         }
-        last_sensor
+        (last_sensor, foreign)
     }
 
     fn send(&mut self, message: Message) {
@@ -289,7 +319,7 @@ impl<B: CanBus> ControlLoop<B> {
         let start = clock.now();
         let now = tick.woke_ns;
         self.stats.record_tick(tick);
-        let last_sensor = self.drain(now, clock);
+        let (last_sensor, foreign) = self.drain(now, clock);
 
         let request = match input {
             Some(Input::Request(r)) => Some(r),
@@ -336,6 +366,7 @@ impl<B: CanBus> ControlLoop<B> {
             bus_off: self.bus.state() == BusState::BusOff,
             bus_errors: self.bus_errors_since_last(),
             request,
+            foreign,
         };
         let mut decision = self.safety.step(&observation);
         if decision.transition.is_some_and(|t| t.to == Mode::Running) {
@@ -455,6 +486,7 @@ impl<B: CanBus> ControlLoop<B> {
         CycleOutcome {
             mode: decision.mode,
             exit: decision.exit,
+            foreign: self.safety.foreign_heard(),
         }
     }
 }

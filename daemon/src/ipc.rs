@@ -1,6 +1,8 @@
 //! The daemon's iceoryx2 side: the loop's [`Sink`] over shared-memory publishers, loop
 //! statistics as a payload, and the command service's validation.
 
+use std::sync::atomic::{AtomicU32, AtomicU64, AtomicU8, Ordering};
+
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
@@ -11,9 +13,58 @@ use ipc_types::{
 };
 
 use crate::config::ReferenceConfig;
-use crate::control_loop::{Input, Sink};
+use crate::control_loop::{CycleOutcome, Input, Sink};
 use crate::loop_stats::{DurationStats, LoopStats};
-use crate::safety::Request;
+use crate::safety::{foreign_refusal, ForeignFrame, ForeignHeard, Request};
+
+/// What the command thread knows of the loop: its mode and the last command frame for our
+/// drives that another controller sent. The loop writes it after every cycle (plain atomic
+/// stores, nothing that allocates or blocks); a command reads it when it comes in. The two
+/// words of the foreign frame may be read from different frames: they only make a sentence.
+#[derive(Debug)]
+pub struct LoopStatus {
+    mode: AtomicU8,
+    /// CLOCK_MONOTONIC of the last foreign frame, ns; 0 for none.
+    foreign_at_ns: AtomicU64,
+    foreign_frame: AtomicU32,
+    foreign_quiet_ns: u64,
+}
+
+impl LoopStatus {
+    /// A loop in Init that has heard nobody; arming is refused within `foreign_quiet_ns` of a
+    /// foreign frame.
+    pub fn new(foreign_quiet_ns: u64) -> Self {
+        Self {
+            mode: AtomicU8::new(Mode::Init.code()),
+            foreign_at_ns: AtomicU64::new(0),
+            foreign_frame: AtomicU32::new(0),
+            foreign_quiet_ns,
+        }
+    }
+
+    /// Called by the loop after each cycle.
+    pub fn publish(&self, outcome: &CycleOutcome) {
+        self.mode.store(outcome.mode.code(), Ordering::Relaxed);
+        if let Some(heard) = outcome.foreign {
+            self.foreign_frame
+                .store(heard.frame.pack(), Ordering::Relaxed);
+            self.foreign_at_ns
+                .store(heard.at_ns.max(1), Ordering::Release);
+        }
+    }
+
+    pub fn mode(&self) -> Mode {
+        Mode::try_from(self.mode.load(Ordering::Relaxed)).unwrap_or(Mode::Init)
+    }
+
+    /// Why an arm would be refused at `now_ns` (the loop's clock), if it would.
+    pub fn arm_refusal(&self, now_ns: u64) -> Option<Text> {
+        let at_ns = self.foreign_at_ns.load(Ordering::Acquire);
+        let frame = ForeignFrame::unpack(self.foreign_frame.load(Ordering::Relaxed))?;
+        let heard = (at_ns != 0).then_some(ForeignHeard { frame, at_ns });
+        foreign_refusal(heard, now_ns, self.foreign_quiet_ns)
+    }
+}
 
 /// Creates the publisher of topic `T`.
 pub fn publisher<T: Topic>(
@@ -184,10 +235,11 @@ fn rejected(mode: Mode, reason: std::fmt::Arguments<'_>) -> (CommandResponse, Op
 
 /// Decides on a command in `mode`: the answer, and what to hand to the loop if accepted.
 /// Out-of-bounds and out-of-place requests are rejected with the reason; the loop never sees
-/// them.
+/// them. `arm_refusal` is why the loop would refuse an arm now (another controller heard).
 pub fn decide(
     req: &CommandRequest,
     mode: Mode,
+    arm_refusal: Option<Text>,
     bounds: &ReferenceConfig,
 ) -> (CommandResponse, Option<Input>) {
     let kind = match CommandKind::try_from(req.kind) {
@@ -198,8 +250,9 @@ pub fn decide(
         return rejected(mode, format_args!("the daemon is stopping"));
     }
     match kind {
-        CommandKind::Arm => match mode {
-            Mode::Init | Mode::Fault | Mode::Disarmed => (
+        CommandKind::Arm => match (mode, arm_refusal) {
+            (Mode::Init | Mode::Fault | Mode::Disarmed, Some(why)) => (reply(false, mode, why.as_str()), None),
+            (Mode::Init | Mode::Fault | Mode::Disarmed, None) => (
                 reply(true, mode, "arming"),
                 Some(Input::Request(Request::Arm)),
             ),
@@ -282,6 +335,7 @@ mod tests {
         let (r, input) = decide(
             &req(CommandKind::SetVelocity.code(), 0.3, -0.5),
             Mode::Running,
+            None,
             &b,
         );
         assert_eq!(r.accepted, 1);
@@ -300,6 +354,7 @@ mod tests {
             let (r, input) = decide(
                 &req(CommandKind::SetVelocity.code(), v, omega),
                 Mode::Running,
+                None,
                 &b,
             );
             assert_eq!((r.accepted, input), (0, None));
@@ -308,6 +363,7 @@ mod tests {
         let (r, input) = decide(
             &req(CommandKind::SetVelocity.code(), 0.1, 0.0),
             Mode::Fault,
+            None,
             &b,
         );
         assert_eq!((r.accepted, input), (0, None));
@@ -320,27 +376,27 @@ mod tests {
         let arm = req(CommandKind::Arm.code(), 0.0, 0.0);
         let disarm = req(CommandKind::Disarm.code(), 0.0, 0.0);
         assert_eq!(
-            decide(&arm, Mode::Fault, &b).1,
+            decide(&arm, Mode::Fault, None, &b).1,
             Some(Input::Request(Request::Arm))
         );
         assert_eq!(
-            decide(&arm, Mode::Running, &b).0.reason.as_str(),
+            decide(&arm, Mode::Running, None, &b).0.reason.as_str(),
             "cannot arm while Running"
         );
         assert_eq!(
-            decide(&disarm, Mode::Running, &b).1,
+            decide(&disarm, Mode::Running, None, &b).1,
             Some(Input::Request(Request::Disarm))
         );
         assert_eq!(
-            decide(&disarm, Mode::Init, &b).0.reason.as_str(),
+            decide(&disarm, Mode::Init, None, &b).0.reason.as_str(),
             "nothing to disarm while Init"
         );
         let estop = req(CommandKind::EStop.code(), 0.0, 0.0);
         assert_eq!(
-            decide(&estop, Mode::Init, &b).1,
+            decide(&estop, Mode::Init, None, &b).1,
             Some(Input::Request(Request::EStop))
         );
-        let (r, input) = decide(&arm, Mode::Stopping, &b);
+        let (r, input) = decide(&arm, Mode::Stopping, None, &b);
         assert_eq!(
             (r.accepted, input, r.reason.as_str()),
             (0, None, "the daemon is stopping")
@@ -348,8 +404,45 @@ mod tests {
     }
 
     #[test]
+    fn arm_is_refused_with_the_reason_while_another_controller_is_heard() {
+        use crate::safety::CommandFrame;
+        let status = LoopStatus::new(500_000_000);
+        let arm = req(CommandKind::Arm.code(), 0.0, 0.0);
+        assert_eq!(status.arm_refusal(1_000_000_000), None, "nobody heard");
+        status.publish(&CycleOutcome {
+            mode: Mode::Init,
+            exit: false,
+            foreign: Some(ForeignHeard {
+                frame: ForeignFrame {
+                    kind: CommandFrame::SetControllerMode,
+                    can_id: 0x02B,
+                    node: 1,
+                },
+                at_ns: 1_000_000_000,
+            }),
+        });
+        assert_eq!(status.mode(), Mode::Init);
+        let (r, input) = decide(&arm, status.mode(), status.arm_refusal(1_200_000_000), &bounds());
+        assert_eq!((r.accepted, input), (0, None));
+        assert_eq!(
+            r.reason.as_str(),
+            "arm refused: another controller on the bus: Set_Controller_Mode (0x02b) to node 1 200 ms ago"
+        );
+        let (r, input) = decide(&arm, status.mode(), status.arm_refusal(1_500_000_000), &bounds());
+        assert_eq!(
+            (r.accepted, input),
+            (1, Some(Input::Request(Request::Arm))),
+            "quiet for the window"
+        );
+        // E-stop is never refused.
+        let estop = req(CommandKind::EStop.code(), 0.0, 0.0);
+        let (r, _) = decide(&estop, Mode::Init, status.arm_refusal(1_100_000_000), &bounds());
+        assert_eq!(r.accepted, 1);
+    }
+
+    #[test]
     fn unknown_command_codes_are_rejected_by_number() {
-        let (r, input) = decide(&req(99, 0.0, 0.0), Mode::Running, &bounds());
+        let (r, input) = decide(&req(99, 0.0, 0.0), Mode::Running, None, &bounds());
         assert_eq!((r.accepted, input), (0, None));
         assert_eq!(r.reason.as_str(), "unknown command code 99");
     }

@@ -2,7 +2,7 @@
 //! keeps everything else (signals, commands, statistics, logging, systemd) on this thread.
 
 use std::path::Path;
-use std::sync::atomic::{AtomicBool, AtomicU8, Ordering};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{sync_channel, Receiver};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -16,13 +16,13 @@ use sd_notify::NotifyState;
 
 use crate::config::{DaemonConfig, Firmware, ReferenceKind};
 use crate::control_loop::{ControlLoop, Input, LoopSetup};
-use crate::ipc::{decide, publisher, publishing, stats_sample, RingSink};
+use crate::ipc::{decide, publisher, publishing, stats_sample, LoopStatus, RingSink};
 use crate::loop_stats::{stats_handoff, LoopStats};
 use crate::rt::{
     leave_cpu, spawn_realtime, Clock, MonotonicClock, PeriodicTimer, PmQosRequest, RtError,
     RtReport, RtSettings, CPU_DMA_LATENCY,
 };
-use crate::safety::{Request, Thresholds};
+use crate::safety::{Request, Thresholds, FOREIGN_QUIET_NS};
 
 /// Opens the bus named by `spec` as the controller's endpoint.
 pub fn open_bus(spec: &BusSpec, nodes: &NodeMap) -> Result<AnyBus> {
@@ -83,6 +83,7 @@ pub fn loop_setup(cfg: &DaemonConfig) -> Result<LoopSetup> {
             arming_timeout_ns: ms(d.arming_timeout_ms),
             tilt_rad: control.limits.tilt_rad,
             repeat_ns: ms(100.0),
+            foreign_quiet_ns: FOREIGN_QUIET_NS,
         },
         nodes,
         wheels: [
@@ -143,7 +144,7 @@ pub fn run(cfg: DaemonConfig, bus_override: Option<BusSpec>) -> Result<()> {
             .context("installing signal handlers")?;
     }
 
-    let mode = Arc::new(AtomicU8::new(Mode::Init.code()));
+    let mode = Arc::new(LoopStatus::new(setup.thresholds.foreign_quiet_ns));
     let (input_tx, input_rx) = sync_channel::<Input>(16);
     let (start_tx, start_rx) = sync_channel::<RtStart>(1);
     let (mut stats_writer, stats_reader) = stats_handoff(&LoopStats::new(setup.period_ns));
@@ -261,8 +262,8 @@ pub fn run(cfg: DaemonConfig, bus_override: Option<BusSpec>) -> Result<()> {
     loop {
         std::thread::sleep(Duration::from_millis(10));
         while let Ok(Some(request)) = commands.receive() {
-            let current = Mode::try_from(mode.load(Ordering::Relaxed)).unwrap_or(Mode::Init);
-            let (answer, input) = decide(request.payload(), current, &cfg.reference);
+            let refusal = mode.arm_refusal(clock.now());
+            let (answer, input) = decide(request.payload(), mode.mode(), refusal, &cfg.reference);
             let forwarded = match input {
                 Some(input) => input_tx.try_send(input).is_ok(),
                 None => true,
@@ -345,7 +346,7 @@ fn run_loop(
     sink: &mut RingSink,
     inputs: &Receiver<Input>,
     stop: &AtomicBool,
-    mode: &AtomicU8,
+    mode: &LoopStatus,
     stats: &mut crate::loop_stats::SnapshotWriter<LoopStats, { LoopStats::WORDS }>,
     period_ns: u64,
     arm_on_start: bool,
@@ -367,7 +368,7 @@ fn run_loop(
             inputs.try_recv().ok()
         };
         let outcome = lp.cycle(&tick, input, &clock, sink);
-        mode.store(outcome.mode.code(), Ordering::Relaxed);
+        mode.publish(&outcome);
         stats.publish(lp.stats());
         if outcome.exit {
             break;

@@ -1,5 +1,6 @@
 //! The control cycle allocates nothing and logs nothing through `tracing`: a counting global
-//! allocator and a counting `tracing` subscriber watch it through arming, running and a fault,
+//! allocator and a counting `tracing` subscriber watch it through the first listening window,
+//! arming, running, a fault and another controller's frame heard while stopped,
 //! with the real publishing path behind it (rings drained into iceoryx2 by the publisher side,
 //! outside the watch, with a subscriber attached).
 //!
@@ -21,7 +22,7 @@ use drivers::{
     SendError,
 };
 use ipc_types::services::{node, subscribe};
-use ipc_types::{Mode, ServiceNames, StateSample};
+use ipc_types::{Cause, Mode, ServiceNames, StateSample};
 
 #[global_allocator]
 static ALLOC: alloc_count::Counting = alloc_count::Counting;
@@ -167,7 +168,7 @@ fn the_cycle_allocates_nothing_and_logs_nothing() {
     let (mut sink, mut publishers) = publishing(&ipc, &names).unwrap();
     let monitor = node("noalloc-monitor").unwrap();
     let states = subscribe::<StateSample>(&monitor, &names).unwrap();
-    let mut events_seen = 0;
+    let mut causes = Vec::new();
     let mut published = 0;
     let mut wake_histogram = [0u64; ipc_types::HISTOGRAM_BUCKETS];
     let mut missed_total = 0u64;
@@ -196,6 +197,13 @@ fn the_cycle_allocates_nothing_and_logs_nothing() {
             latency_ns,
             missed,
         };
+        if k == 2500 {
+            // Another controller's torque command: heard, named in an event, left alone.
+            lp.bus_mut().push(Message::SetInputTorque {
+                node: NodeId::new(0).unwrap(),
+                torque_nm: 0.5,
+            });
+        }
         let input = (k == 0).then_some(Input::Request(Request::Arm));
         let (outcome, n) = watched(|| lp.cycle(&tick, input, &clock, &mut sink));
         // Connections are set up in the first periods (subscriber discovery); from then on
@@ -206,7 +214,7 @@ fn the_cycle_allocates_nothing_and_logs_nothing() {
         modes.push(outcome.mode);
         clock.advance(period);
         // The publisher side, as its own thread would.
-        publishers.pump(|_| events_seen += 1);
+        publishers.pump(|e| causes.push(e.cause));
         while let Some(s) = states.receive().unwrap() {
             published += 1;
             let expected_latency = (s.seq * 7919) % 200_000;
@@ -224,8 +232,13 @@ fn the_cycle_allocates_nothing_and_logs_nothing() {
             // read 0 here; bench/tests/agreement.rs checks them on the real clock.
         }
     }
+    // The arm on start waits for the 500 ms listening window, arming for the drives' answer.
     assert!(
-        modes[100..2000].iter().all(|m| *m == Mode::Running),
+        modes[..500].iter().all(|m| *m == Mode::Init),
+        "listened first"
+    );
+    assert!(
+        modes[600..2000].iter().all(|m| *m == Mode::Running),
         "the loop ran"
     );
     assert_eq!(
@@ -234,9 +247,16 @@ fn the_cycle_allocates_nothing_and_logs_nothing() {
         "and faulted on the silent IMU"
     );
     assert_eq!(
-        events_seen, 3,
-        "Init→Arming→Running→Fault went out as events"
+        causes,
+        [
+            Cause::Arm.code(),
+            Cause::Armed.code(),
+            Cause::SensorStale.code(),
+            Cause::ForeignController.code()
+        ],
+        "Init→Arming→Running→Fault and the foreign controller went out as events"
     );
+    assert_eq!(lp.mode(), Mode::Fault);
     assert!(
         published >= 2900,
         "states reached the subscriber: {published}"

@@ -181,10 +181,11 @@ impl NodeMap {
         self.firmware
     }
 
-    /// The identifiers a node consumes when it is the controller (drive status + IMU), for
-    /// kernel receive filters.
-    pub fn controller_rx_ids(&self) -> [u16; 10] {
-        let mut ids = [0u16; 10];
+    /// The identifiers a node consumes when it is the controller, for kernel receive filters:
+    /// drive status and IMU, and the commands to its drives, so that another controller's
+    /// frames are heard (a SocketCAN socket never receives its own, an shm endpoint neither).
+    pub fn controller_rx_ids(&self) -> [u16; 20] {
+        let mut ids = [0u16; 20];
         let mut i = 0;
         for node in [self.right, self.left] {
             for c in [
@@ -192,13 +193,18 @@ impl NodeMap {
                 cmd::GET_ERROR,
                 cmd::GET_ENCODER_ESTIMATES,
                 cmd::GET_TORQUES,
+                cmd::ESTOP,
+                cmd::SET_AXIS_STATE,
+                cmd::SET_CONTROLLER_MODE,
+                cmd::SET_INPUT_TORQUE,
+                cmd::CLEAR_ERRORS,
             ] {
                 ids[i] = node.can_id(c);
                 i += 1;
             }
         }
-        ids[8] = IMU_PITCH_ID;
-        ids[9] = IMU_YAW_ID;
+        ids[18] = IMU_PITCH_ID;
+        ids[19] = IMU_YAW_ID;
         ids
     }
 
@@ -986,7 +992,10 @@ mod tests {
         let map = NodeMap::default();
         assert_eq!(
             map.controller_rx_ids(),
-            [0x001, 0x003, 0x009, 0x01C, 0x021, 0x023, 0x029, 0x03C, 0x100, 0x101]
+            [
+                0x001, 0x003, 0x009, 0x01C, 0x002, 0x007, 0x00B, 0x00E, 0x018, 0x021, 0x023, 0x029,
+                0x03C, 0x022, 0x027, 0x02B, 0x02E, 0x038, 0x100, 0x101
+            ]
         );
         assert!(map.drives_rx_ids().contains(&0x02E));
         assert!(!map.drives_rx_ids().contains(&0x001));

@@ -215,22 +215,29 @@ fn vcan_controller_and_drives_talk_through_the_codecs() {
     for m in &status {
         drives.send(&m.encode()).unwrap();
     }
-    // Not consumed by the controller: filtered by the kernel.
+    // Not consumed by the controller: filtered by the kernel (a torque to another node).
     drives
         .send(
             &Message::SetInputTorque {
-                node: right,
+                node: drivers::NodeId::new(5).unwrap(),
                 torque_nm: 9.0,
             }
             .encode(),
         )
         .unwrap();
+    // A command to our drives from another socket is heard: another controller. The
+    // controller's own commands above never came back to it.
+    let foreign = Message::SetInputTorque {
+        node: right,
+        torque_nm: 9.0,
+    };
+    drives.send(&foreign.encode()).unwrap();
     let marker = Message::ImuYaw {
         yaw_rad: 0.0,
         yaw_rate_rad_s: 0.0,
     };
     drives.send(&marker.encode()).unwrap();
-    for m in status.iter().chain([&marker]) {
+    for m in status.iter().chain([&foreign, &marker]) {
         assert_eq!(Message::decode(&recv(&mut ctrl), &map).unwrap(), *m);
     }
     assert_eq!(ctrl.try_recv().unwrap(), None);

@@ -105,6 +105,9 @@ wire_enum! {
         Arm = 13,
         /// Arming finished: both drives in closed-loop control and every sensor fresh.
         Armed = 14,
+        /// A command frame for our drives that this daemon did not send: another controller is
+        /// on the bus (a fault while armed; arming refused while it is heard).
+        ForeignController = 15,
     }
 }
 

@@ -123,9 +123,34 @@ fn wire_codes_are_pinned_and_unknown_codes_rejected() {
             Err(e) => assert!(code > 5 && e.to_string() == format!("unknown mode code {code}")),
         }
     }
-    assert_eq!(Cause::try_from(2), Ok(Cause::Tilt));
-    assert_eq!(Cause::try_from(7), Ok(Cause::BusOff));
-    assert!(Cause::try_from(200).is_err());
+    let causes: Vec<(u8, &str)> = Cause::ALL.iter().map(|c| (c.code(), c.name())).collect();
+    assert_eq!(
+        causes,
+        [
+            (0, "None"),
+            (1, "SensorStale"),
+            (2, "Tilt"),
+            (3, "DriveError"),
+            (4, "DriveSilent"),
+            (5, "DriveNotClosedLoop"),
+            (6, "NonFinite"),
+            (7, "BusOff"),
+            (8, "BusError"),
+            (9, "ArmingTimeout"),
+            (10, "EStop"),
+            (11, "Disarm"),
+            (12, "Signal"),
+            (13, "Arm"),
+            (14, "Armed"),
+            (15, "ForeignController"),
+        ]
+    );
+    for code in 0..=u8::MAX {
+        match Cause::try_from(code) {
+            Ok(c) => assert_eq!(c.code(), code),
+            Err(e) => assert!(code > 15 && e.to_string() == format!("unknown cause code {code}")),
+        }
+    }
     assert_eq!(CommandKind::try_from(4), Ok(CommandKind::SetVelocity));
     assert!(CommandKind::try_from(0).is_err());
 }
