@@ -251,7 +251,9 @@ pub fn decide(
     }
     match kind {
         CommandKind::Arm => match (mode, arm_refusal) {
-            (Mode::Init | Mode::Fault | Mode::Disarmed, Some(why)) => (reply(false, mode, why.as_str()), None),
+            (Mode::Init | Mode::Fault | Mode::Disarmed, Some(why)) => {
+                (reply(false, mode, why.as_str()), None)
+            }
             (Mode::Init | Mode::Fault | Mode::Disarmed, None) => (
                 reply(true, mode, "arming"),
                 Some(Input::Request(Request::Arm)),
@@ -422,13 +424,23 @@ mod tests {
             }),
         });
         assert_eq!(status.mode(), Mode::Init);
-        let (r, input) = decide(&arm, status.mode(), status.arm_refusal(1_200_000_000), &bounds());
+        let (r, input) = decide(
+            &arm,
+            status.mode(),
+            status.arm_refusal(1_200_000_000),
+            &bounds(),
+        );
         assert_eq!((r.accepted, input), (0, None));
         assert_eq!(
             r.reason.as_str(),
             "arm refused: another controller on the bus: Set_Controller_Mode (0x02b) to node 1 200 ms ago"
         );
-        let (r, input) = decide(&arm, status.mode(), status.arm_refusal(1_500_000_000), &bounds());
+        let (r, input) = decide(
+            &arm,
+            status.mode(),
+            status.arm_refusal(1_500_000_000),
+            &bounds(),
+        );
         assert_eq!(
             (r.accepted, input),
             (1, Some(Input::Request(Request::Arm))),
@@ -436,7 +448,12 @@ mod tests {
         );
         // E-stop is never refused.
         let estop = req(CommandKind::EStop.code(), 0.0, 0.0);
-        let (r, _) = decide(&estop, Mode::Init, status.arm_refusal(1_100_000_000), &bounds());
+        let (r, _) = decide(
+            &estop,
+            Mode::Init,
+            status.arm_refusal(1_100_000_000),
+            &bounds(),
+        );
         assert_eq!(r.accepted, 1);
     }
 

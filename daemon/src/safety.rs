@@ -1015,7 +1015,10 @@ mod tests {
         assert_eq!(d.mode, Mode::Fault);
         let t = d.transition.unwrap();
         assert_eq!(t.cause, Cause::DriveError);
-        assert!(t.detail.as_str().contains("left drive reports axis error 0x00000800"));
+        assert!(t
+            .detail
+            .as_str()
+            .contains("left drive reports axis error 0x00000800"));
         assert!(d.drives.idle && d.zero_torque);
     }
 
@@ -1054,7 +1057,11 @@ mod tests {
             foreign: Some(torque_frame()),
             ..healthy(t)
         });
-        assert_stops_now(&d, Cause::ForeignController, "Set_Input_Torque (0x00e) to node 0");
+        assert_stops_now(
+            &d,
+            Cause::ForeignController,
+            "Set_Input_Torque (0x00e) to node 0",
+        );
         // The other controller goes on: not one more frame from us, not even idle repeats.
         for k in 1..=40 {
             let d = s.step(&Observation {

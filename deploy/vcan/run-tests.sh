@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Runs the SocketCAN (vcan0) tests of the `drivers` crate for real.
+# Runs the SocketCAN (vcan0) tests for real: the `drivers` crate's, the closed loop, and one
+# controller per bus.
 #
 # Natively where the kernel has vcan (`modprobe vcan` works), otherwise inside a throwaway VM
 # (virtme-ng + QEMU) that boots the distribution kernel and sees this file system read-only.
@@ -48,6 +49,8 @@ TEST_BIN="$(executable_of vcan <<<"$ARTIFACTS")"
 [[ -x "$TEST_BIN" ]] || die "could not find the vcan test executable"
 E2E_BIN="$(executable_of vcan_closed_loop <<<"$ARTIFACTS")"
 [[ -x "$E2E_BIN" ]] || die "could not find the vcan closed-loop test executable"
+ONE_BIN="$(executable_of one_controller <<<"$ARTIFACTS")"
+[[ -x "$ONE_BIN" ]] || die "could not find the one-controller test executable"
 BENCH_BIN=""
 if (( WITH_BENCH )); then
     BENCH_BIN="$(cargo bench -p drivers --bench vcan_latency --no-run --message-format=json \
@@ -73,6 +76,8 @@ ip link set up vcan0 || { echo "ip link set up failed" > "\$RES/setup.err"; exit
 echo \$? > "\$RES/status"
 "$E2E_BIN" --ignored --test-threads=1 --nocapture > "\$RES/e2e.log" 2>&1
 echo \$? > "\$RES/e2e.status"
+"$ONE_BIN" --ignored --test-threads=1 --nocapture > "\$RES/one.log" 2>&1
+echo \$? > "\$RES/one.status"
 if [ -n "$BENCH_BIN" ]; then
     "$BENCH_BIN" > "\$RES/bench.log" 2>&1 || echo "benchmark failed: \$?" >> "\$RES/bench.log"
 fi
@@ -135,3 +140,11 @@ tail -n 25 "$RES/e2e.log"
 [[ "$(cat "$RES/e2e.status")" == 0 ]] || die "the closed-loop vcan test failed"
 grep -q '^test result: ok\. 1 passed' "$RES/e2e.log" || die "the closed-loop vcan test did not pass"
 say "OK: closed loop over vcan0 passed"
+
+[[ -f "$RES/one.log" ]] || die "the one-controller vcan test did not run (no log)"
+say "one controller per bus over vcan0:"
+tail -n 25 "$RES/one.log"
+[[ -f "$RES/one.status" ]] || die "the one-controller vcan test did not finish (no status file)"
+[[ "$(cat "$RES/one.status")" == 0 ]] || die "the one-controller vcan test failed"
+grep -q '^test result: ok\. 1 passed' "$RES/one.log" || die "the one-controller vcan test did not pass"
+say "OK: one controller per bus over vcan0 passed"

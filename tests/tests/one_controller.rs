@@ -129,7 +129,9 @@ fn second_daemon_is_refused_and_the_robot_stays_up(
             details(&events)
         );
         assert!(
-            e.detail.as_str().contains("another controller on the bus: ")
+            e.detail
+                .as_str()
+                .contains("another controller on the bus: ")
                 && e.detail.as_str().contains(") to node "),
             "{}",
             e.detail

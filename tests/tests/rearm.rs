@@ -46,9 +46,9 @@ fn twenty_estop_then_arm_cycles_all_reach_running_without_a_fault() {
         let (status, out) = monitor_command(&name, &["arm"]);
         assert!(status.success(), "cycle {cycle}: arm: {out}");
         let settled = collector.wait_until(Duration::from_secs(5), |r| {
-            r.states.last().is_some_and(|s| {
-                s.mode == Mode::Running.code() || s.mode == Mode::Fault.code()
-            })
+            r.states
+                .last()
+                .is_some_and(|s| s.mode == Mode::Running.code() || s.mode == Mode::Fault.code())
         });
         let rec = collector.snapshot();
         let faults: Vec<String> = rec
