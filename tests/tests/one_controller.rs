@@ -212,15 +212,15 @@ fn a_foreign_controller_faults_the_running_daemon(
         );
         while let Ok(Some(f)) = intruder.try_recv() {
             // Commands only (the shm bus delivers the robot's frames too).
-            match Message::decode(&f, &map) {
-                Ok(
-                    m @ (Message::SetInputTorque { .. }
-                    | Message::SetAxisState { .. }
-                    | Message::SetControllerMode { .. }
-                    | Message::ClearErrors { .. }
-                    | Message::Estop { .. }),
-                ) => heard.push((t0.elapsed(), m)),
-                _ => {}
+            if let Ok(
+                m @ (Message::SetInputTorque { .. }
+                | Message::SetAxisState { .. }
+                | Message::SetControllerMode { .. }
+                | Message::ClearErrors { .. }
+                | Message::Estop { .. }),
+            ) = Message::decode(&f, &map)
+            {
+                heard.push((t0.elapsed(), m));
             }
         }
         std::thread::sleep(Duration::from_millis(1));
