@@ -665,8 +665,8 @@ mod tests {
     /// Past the first listening window: an arm here is taken at once.
     const T0: u64 = 1000 * MS;
 
-    /// Started at 0, armed at T0, Running from T0 + CLEAR_SETTLE_NS.
-    fn running() -> Safety {
+    /// Started at 0, asked to arm at T0: Arming, the arm sequence sent.
+    fn arming() -> Safety {
         let mut s = Safety::new(thresholds());
         assert_eq!(s.step(&healthy(0)).mode, Mode::Init);
         let d = s.step(&Observation {
@@ -675,6 +675,12 @@ mod tests {
         });
         assert_eq!(d.mode, Mode::Arming);
         assert!(d.drives.arm && d.zero_torque && !d.control);
+        s
+    }
+
+    /// [`arming`], then Running from T0 + CLEAR_SETTLE_NS.
+    fn running() -> Safety {
+        let mut s = arming();
         let d = s.step(&healthy(T0 + CLEAR_SETTLE_NS));
         assert_eq!(d.mode, Mode::Running);
         assert_eq!(d.transition.map(|t| t.cause), Some(Cause::Armed));
@@ -864,12 +870,7 @@ mod tests {
 
     #[test]
     fn arming_never_completes_with_a_drive_error_or_a_fallen_robot() {
-        let mut s = Safety::new(thresholds());
-        s.step(&healthy(0));
-        s.step(&Observation {
-            request: Some(Request::Arm),
-            ..healthy(T0)
-        });
+        let mut s = arming();
         let d = s.step(&Observation {
             theta: 1.4,
             ..healthy(T0 + CLEAR_SETTLE_NS)
@@ -1024,12 +1025,7 @@ mod tests {
 
     #[test]
     fn errors_are_judged_against_the_latest_repeated_clear() {
-        let mut s = Safety::new(thresholds());
-        s.step(&healthy(0));
-        s.step(&Observation {
-            request: Some(Request::Arm),
-            ..healthy(T0)
-        });
+        let mut s = arming();
         // The right drive has not reached closed loop: the sequence goes out again at 100 ms.
         let mut o = healthy(T0 + 100 * MS);
         o.drives[0].closed_loop = false;
@@ -1085,12 +1081,7 @@ mod tests {
 
     #[test]
     fn a_foreign_frame_while_arming_faults_too() {
-        let mut s = Safety::new(thresholds());
-        s.step(&healthy(0));
-        s.step(&Observation {
-            request: Some(Request::Arm),
-            ..healthy(T0)
-        });
+        let mut s = arming();
         let d = s.step(&Observation {
             foreign: Some(ForeignFrame {
                 kind: CommandFrame::SetAxisState,
