@@ -1,7 +1,7 @@
 //! `balanced run`: builds the loop from the configuration, runs it on the real-time thread, and
 //! keeps everything else (signals, commands, statistics, logging, systemd) on this thread.
 
-use std::sync::atomic::{AtomicBool, AtomicU8, Ordering};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{sync_channel, Receiver};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -15,13 +15,13 @@ use sd_notify::NotifyState;
 
 use crate::config::DaemonConfig;
 use crate::control_loop::{ControlLoop, Input, LoopSetup};
-use crate::ipc::{decide, publisher, publishing, stats_sample, RingSink};
+use crate::ipc::{decide, publisher, publishing, stats_sample, LoopStatus, RingSink};
 use crate::loop_stats::{stats_handoff, LoopStats};
 use crate::rt::{
     leave_cpu, spawn_realtime, Clock, MonotonicClock, PeriodicTimer, PmQosRequest, RtError,
     RtReport, RtSettings, CPU_DMA_LATENCY,
 };
-use crate::safety::{Request, Thresholds};
+use crate::safety::{Request, Thresholds, FOREIGN_QUIET_NS};
 
 /// Opens the bus named by `spec` as the controller's endpoint.
 pub fn open_bus(spec: &BusSpec, nodes: &NodeMap) -> Result<AnyBus> {
@@ -47,6 +47,7 @@ pub fn loop_setup(cfg: &DaemonConfig) -> LoopSetup {
             arming_timeout_ns: ms(cfg.drives.arming_timeout_ms),
             tilt_rad: control.limits.tilt_rad,
             repeat_ns: ms(100.0),
+            foreign_quiet_ns: FOREIGN_QUIET_NS,
         },
         nodes: cfg.nodes,
         wheels: cfg.wheels,
@@ -102,7 +103,7 @@ pub fn run(cfg: DaemonConfig, bus_override: Option<BusSpec>) -> Result<()> {
             .context("installing signal handlers")?;
     }
 
-    let mode = Arc::new(AtomicU8::new(Mode::Init.code()));
+    let mode = Arc::new(LoopStatus::new(setup.thresholds.foreign_quiet_ns));
     let (input_tx, input_rx) = sync_channel::<Input>(16);
     let (start_tx, start_rx) = sync_channel::<RtStart>(1);
     let (mut stats_writer, stats_reader) = stats_handoff(&LoopStats::new(setup.period_ns));
@@ -229,8 +230,8 @@ pub fn run(cfg: DaemonConfig, bus_override: Option<BusSpec>) -> Result<()> {
     loop {
         std::thread::sleep(Duration::from_millis(10));
         while let Ok(Some(request)) = commands.receive() {
-            let current = Mode::try_from(mode.load(Ordering::Relaxed)).unwrap_or(Mode::Init);
-            let (answer, input) = decide(request.payload(), current, &cfg.reference);
+            let refusal = mode.arm_refusal(clock.now());
+            let (answer, input) = decide(request.payload(), mode.mode(), refusal, &cfg.reference);
             let forwarded = match input {
                 Some(input) => input_tx.try_send(input).is_ok(),
                 None => true,
@@ -294,6 +295,12 @@ pub fn run(cfg: DaemonConfig, bus_override: Option<BusSpec>) -> Result<()> {
             us(d.max())
         )
     };
+    // A daemon that never armed (or only heard another controller) sent the drives nothing.
+    let drives = if stats.counters.frames_out > 0 {
+        "drives commanded idle"
+    } else {
+        "nothing was sent to the drives"
+    };
     tracing::info!(
         cycles = stats.cycles,
         overruns = stats.overruns,
@@ -304,7 +311,7 @@ pub fn run(cfg: DaemonConfig, bus_override: Option<BusSpec>) -> Result<()> {
         wakeup = %summary(&stats.wake_latency),
         compute = %summary(&stats.compute),
         sensor_to_actuation = %summary(&stats.sensor_to_actuation),
-        "stopped: drives commanded idle"
+        "stopped: {drives}"
     );
     Ok(())
 }
@@ -319,7 +326,7 @@ fn run_loop(
     sink: &mut RingSink,
     inputs: &Receiver<Input>,
     stop: &AtomicBool,
-    mode: &AtomicU8,
+    mode: &LoopStatus,
     stats: &mut crate::loop_stats::SnapshotWriter<LoopStats, { LoopStats::WORDS }>,
     arm_on_start: bool,
 ) {
@@ -337,7 +344,7 @@ fn run_loop(
             inputs.try_recv().ok()
         };
         let outcome = lp.cycle(&tick, input, &clock, sink);
-        mode.store(outcome.mode.code(), Ordering::Relaxed);
+        mode.publish(&outcome);
         stats.publish(lp.stats());
         if outcome.exit {
             break;

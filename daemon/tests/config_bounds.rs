@@ -160,9 +160,10 @@ fn silence_to_zero_torque_ns(cfg: &DaemonConfig, drive_silent: bool) -> u64 {
         bus_off: false,
         bus_errors: 0,
         request: None,
+        foreign: None,
     };
-    // Arm at the first wake-up; Running from the second.
-    let mut now = period;
+    // Arm at the first wake-up after the daemon's listening window; Running from the next.
+    let mut now = setup.thresholds.foreign_quiet_ns + period;
     safety.step(&Observation {
         request: Some(Request::Arm),
         ..healthy(now)

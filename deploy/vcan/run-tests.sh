@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Runs the SocketCAN (vcan0) tests of the `drivers` crate for real.
+# Runs the SocketCAN (vcan0) tests for real: the `drivers` crate's, the closed loop, and one
+# controller per bus.
 #
 # Natively where the kernel has vcan (`modprobe vcan` works), otherwise inside a throwaway VM
 # (virtme-ng + QEMU) that boots the distribution kernel and sees this file system read-only.
@@ -48,6 +49,8 @@ TEST_BIN="$(executable_of vcan <<<"$ARTIFACTS")"
 [[ -x "$TEST_BIN" ]] || die "could not find the vcan test executable"
 E2E_BIN="$(executable_of vcan_closed_loop <<<"$ARTIFACTS")"
 [[ -x "$E2E_BIN" ]] || die "could not find the vcan closed-loop test executable"
+ONE_BIN="$(executable_of one_controller <<<"$ARTIFACTS")"
+[[ -x "$ONE_BIN" ]] || die "could not find the one-controller test executable"
 BENCH_BIN=""
 if (( WITH_BENCH )); then
     BENCH_BIN="$(cargo bench -p drivers --bench vcan_latency --no-run --message-format=json \
@@ -73,6 +76,8 @@ ip link set up vcan0 || { echo "ip link set up failed" > "\$RES/setup.err"; exit
 echo \$? > "\$RES/status"
 "$E2E_BIN" --ignored --test-threads=1 --nocapture > "\$RES/e2e.log" 2>&1
 echo \$? > "\$RES/e2e.status"
+"$ONE_BIN" --ignored --test-threads=1 --nocapture > "\$RES/one.log" 2>&1
+echo \$? > "\$RES/one.status"
 if [ -n "$BENCH_BIN" ]; then
     "$BENCH_BIN" > "\$RES/bench.log" 2>&1 || echo "benchmark failed: \$?" >> "\$RES/bench.log"
 fi
@@ -128,10 +133,15 @@ PASSED="$(sed -n 's/^test result: ok\. \([0-9]*\) passed.*/\1/p' "$RES/test.log"
 [[ "${PASSED:-0}" -gt 0 ]] || die "zero tests ran"
 say "OK: $PASSED vcan tests passed"
 
-[[ -f "$RES/e2e.log" ]] || die "the closed-loop vcan test did not run (no log)"
-say "closed loop over vcan0:"
-tail -n 25 "$RES/e2e.log"
-[[ -f "$RES/e2e.status" ]] || die "the closed-loop vcan test did not finish (no status file)"
-[[ "$(cat "$RES/e2e.status")" == 0 ]] || die "the closed-loop vcan test failed"
-grep -q '^test result: ok\. 1 passed' "$RES/e2e.log" || die "the closed-loop vcan test did not pass"
-say "OK: closed loop over vcan0 passed"
+# One end-to-end test executable's result: it ran, finished and passed its one test.
+check_e2e() { # <file stem> <what>
+    [[ -f "$RES/$1.log" ]] || die "$2 did not run (no log)"
+    say "$2:"
+    tail -n 25 "$RES/$1.log"
+    [[ -f "$RES/$1.status" ]] || die "$2 did not finish (no status file)"
+    [[ "$(cat "$RES/$1.status")" == 0 ]] || die "$2 failed"
+    grep -q '^test result: ok\. 1 passed' "$RES/$1.log" || die "$2 did not pass"
+    say "OK: $2 passed"
+}
+check_e2e e2e "closed loop over vcan0"
+check_e2e one "one controller per bus over vcan0"
