@@ -164,8 +164,10 @@ pub mod bounds {
     pub const SENSOR_STALE_MS_MAX: f64 = 100.0;
     /// Longest a drive's heartbeat may be silent, ms (ODrive sends one every 100 ms by default).
     pub const HEARTBEAT_TIMEOUT_MS_MAX: f64 = 500.0;
-    /// Longest the drives may take to reach closed-loop control after an arm command, ms.
-    pub const ARMING_TIMEOUT_MS_MAX: f64 = 10_000.0;
+    /// How long the drives may take to reach closed-loop control after an arm command, ms: at
+    /// least two of ODrive's default 100 ms heartbeats after the arm's Clear_Errors has settled
+    /// (a shorter timeout could never arm), at most 10 s.
+    pub const ARMING_TIMEOUT_MS: RangeInclusive<f64> = 200.0..=10_000.0;
     /// Largest motor torque a drive may be said to deliver, N·m: above any motor an
     /// ODrive-class drive runs.
     pub const MOTOR_TORQUE_MAX_NM: f64 = 100.0;
@@ -448,10 +450,10 @@ fn validate_fields(file: &DaemonFile, control: &ControlConfig) -> Result<(), Con
         bounds::HEARTBEAT_TIMEOUT_MS_MAX,
         "ms",
     )?;
-    positive_at_most(
+    within(
         "drives.arming_timeout_ms",
         d.arming_timeout_ms,
-        bounds::ARMING_TIMEOUT_MS_MAX,
+        bounds::ARMING_TIMEOUT_MS,
         "ms",
     )?;
     let s = &file.safety;

@@ -162,14 +162,27 @@ fn silence_to_zero_torque_ns(cfg: &DaemonConfig, drive_silent: bool) -> u64 {
         request: None,
         foreign: None,
     };
-    // Arm at the first wake-up after the daemon's listening window; Running from the next.
-    let mut now = setup.thresholds.foreign_quiet_ns + period;
+    // The daemon listens for another controller first; then it is armed, and Running once the
+    // drives have answered the arm's Clear_Errors.
+    let mut now = period;
+    safety.step(&healthy(now));
+    while now < period + setup.thresholds.foreign_quiet_ns {
+        now += period;
+        safety.step(&healthy(now));
+    }
+    now += period;
     safety.step(&Observation {
         request: Some(Request::Arm),
         ..healthy(now)
     });
-    now += period;
-    assert_eq!(safety.step(&healthy(now)).mode, Mode::Running);
+    let armed_at = now;
+    while safety.step(&healthy(now)).mode != Mode::Running {
+        now += period;
+        assert!(
+            now - armed_at < 1_000_000_000,
+            "not Running 1 s after arming"
+        );
+    }
     // The last frame arrives just after this wake-up: it is taken off the bus (and stamped)
     // at the next one.
     let last_frame_at = now + 1;
@@ -207,7 +220,7 @@ proptest! {
                 // An independent reading of each bound.
                 prop_assert!(bounds::RATE_HZ.contains(&k.rate_hz), "{k:?}");
                 prop_assert!(k.heartbeat_timeout_ms > 0.0 && k.heartbeat_timeout_ms <= 500.0);
-                prop_assert!(k.arming_timeout_ms > 0.0 && k.arming_timeout_ms <= 10_000.0);
+                prop_assert!(k.arming_timeout_ms >= 200.0 && k.arming_timeout_ms <= 10_000.0);
                 prop_assert!(k.sensor_stale_min_ms > 0.0 && k.sensor_stale_min_ms <= 100.0);
                 prop_assert!(k.sensor_stale_periods as f64 * 1e3 / k.rate_hz <= 100.0);
                 prop_assert!(k.torque_per_wheel_nm <= k.motor_torque_max_nm * k.gear_ratio);
@@ -300,6 +313,7 @@ fn the_slowest_accepted_configuration_stops_within_the_bounds() {
     let sensor = silence_to_zero_torque_ns(&cfg, false) as f64 / MS;
     let drive = silence_to_zero_torque_ns(&cfg, true) as f64 / MS;
     // The limit is "older than": the first wake-up past 100 ms after the stamp, one period later.
+    eprintln!("slowest edge: sensor silent to zero torque {sensor} ms, drive {drive} ms");
     assert!(sensor > 100.0 && sensor <= 140.0, "{sensor} ms");
     assert!(drive > 500.0 && drive <= 540.0, "{drive} ms");
 }
