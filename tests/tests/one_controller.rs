@@ -289,7 +289,7 @@ fn vcan_one_controller_per_bus() {
     // The emulated CPU stalls for longer than real machines: limits as in vcan_closed_loop.rs.
     let daemon = [(
         "sensor_stale_min_ms = 50.0",
-        "sensor_stale_min_ms = 200.0".to_string(),
+        "sensor_stale_min_ms = 100.0".to_string(),
     )];
     let sim = [(
         "watchdog_timeout_ms = 100.0",
