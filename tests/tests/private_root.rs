@@ -47,6 +47,48 @@ fn mount_tmpfs(target: &str, mode: &str) {
     );
 }
 
+fn bind(from: &Path, to: &Path) {
+    let path = |p: &Path| c(p.to_str().expect("a UTF-8 path"));
+    // SAFETY: valid NUL-terminated strings; mounting in this thread's own namespace.
+    must(
+        unsafe {
+            libc::mount(
+                path(from).as_ptr(),
+                path(to).as_ptr(),
+                std::ptr::null(),
+                libc::MS_BIND | libc::MS_REC,
+                std::ptr::null(),
+            )
+        },
+        &format!("binding {} on {}", from.display(), to.display()),
+    );
+}
+
+/// A fresh /tmp, in which the checkout and the test binaries stay where they are when they live
+/// under /tmp themselves (a clone in /tmp is a common place for CI to build).
+fn fresh_tmp_keeping_the_checkout() {
+    let exe = std::env::current_exe().expect("test executable path");
+    let mut keep: Vec<PathBuf> = [repo().canonicalize().expect("the checkout"), exe]
+        .iter()
+        .filter_map(|p| {
+            let rest = p.strip_prefix("/tmp").ok()?;
+            Some(Path::new("/tmp").join(rest.components().next()?))
+        })
+        .collect();
+    keep.sort();
+    keep.dedup();
+    let host_tmp = Path::new("/run/sandbox/host-tmp");
+    if !keep.is_empty() {
+        std::fs::create_dir_all(host_tmp).unwrap();
+        bind(Path::new("/tmp"), host_tmp);
+    }
+    mount_tmpfs("/tmp", "1777");
+    for dir in keep {
+        std::fs::create_dir_all(&dir).unwrap();
+        bind(&host_tmp.join(dir.strip_prefix("/tmp").unwrap()), &dir);
+    }
+}
+
 /// Enters a private mount namespace set up like an installed robot (see the module docs).
 fn sandbox() {
     // SAFETY: getuid has no preconditions.
@@ -72,7 +114,7 @@ fn sandbox() {
         "making / private",
     );
     mount_tmpfs("/run", "0755");
-    mount_tmpfs("/tmp", "1777");
+    fresh_tmp_keeping_the_checkout();
     mount_tmpfs("/dev/shm", "1777");
     std::fs::create_dir_all("/run/sandbox/upper").unwrap();
     std::fs::create_dir_all("/run/sandbox/work").unwrap();
