@@ -65,6 +65,10 @@ const CIRCLE_COMPENSATED: Case = Case {
 const CIRCLE_REFERENCE: &str =
     "kind = \"circle\"\nv = 0.2\nomega = 0.1\nstart = [0.5, -0.2, 1.0471975511965976]";
 
+/// The two tests take turns: three real-time daemon/simulator pairs at once on a 2-core machine
+/// miss enough deadlines to move the compensated surface's 18 mm residual past its bound.
+static ONE_TEST_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 fn run_case(case: &Case) -> Tracking {
     let System {
         name,
@@ -80,6 +84,12 @@ fn run_case(case: &Case) -> Tracking {
             (
                 "surface = \"paper\"",
                 format!("surface = \"{}\"", case.surface),
+            ),
+            // This test is about tracking: a stall of the shared host (90 ms seen, all processes
+            // at once) must not end it as a stale sensor. The staleness limit at its bound.
+            (
+                "sensor_stale_min_ms = 50.0",
+                "sensor_stale_min_ms = 100.0".into(),
             ),
         ],
         &[],
@@ -161,6 +171,7 @@ fn check(case: &Case, t: &Tracking) {
 
 #[test]
 fn both_paper_cases_balance_and_track_in_real_time() {
+    let _turn = ONE_TEST_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     // Both cases at once: two daemon/simulator pairs on their own buses and prefixes.
     let line = std::thread::spawn(|| run_case(&LINE));
     let circle = run_case(&CIRCLE);
@@ -171,6 +182,7 @@ fn both_paper_cases_balance_and_track_in_real_time() {
 
 #[test]
 fn the_daemon_runs_the_compensated_surface_and_x_e_vanishes() {
+    let _turn = ONE_TEST_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let t = run_case(&CIRCLE_COMPENSATED);
     check(&CIRCLE_COMPENSATED, &t);
     // The point of the surface: a fifth of the paper's along-track residual (0.105 m), or less.
