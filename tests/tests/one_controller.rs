@@ -140,8 +140,10 @@ fn second_daemon_is_refused_and_the_robot_stays_up(
     // The operator asks it to arm: refused, with the reason.
     let (status, out) = monitor_command(&second_prefix, &["arm"]);
     assert_eq!(status.code(), Some(3), "arm not refused: {out}");
+    // It names the last frame heard: the torque stream, or the mode refresh every 100 ms.
     assert!(
-        out.contains("arm refused: another controller on the bus: Set_Input_Torque"),
+        out.contains("arm refused: another controller on the bus: Set_Input_Torque")
+            || out.contains("arm refused: another controller on the bus: Set_Controller_Mode"),
         "{out}"
     );
     println!("second daemon: {:?}; arm: {}", details(&events), out.trim());
