@@ -372,6 +372,11 @@ impl DaemonConfig {
         periods.max((self.safety.sensor_stale_min_ms * 1e6) as u64)
     }
 
+    /// A drive whose heartbeat is older than this is a fault, ns.
+    pub fn heartbeat_timeout_ns(&self) -> u64 {
+        (self.drives.heartbeat_timeout_ms * 1e6) as u64
+    }
+
     /// The longest a silent sensor can keep the robot under control, ns: the fault is seen in
     /// the first period whose wake-up is past the limit, and the last frame may have waited up
     /// to a period to be taken off the bus.
@@ -381,7 +386,7 @@ impl DaemonConfig {
 
     /// The same for a silent drive (its heartbeat).
     pub fn worst_drive_silence_to_zero_torque_ns(&self) -> u64 {
-        (self.drives.heartbeat_timeout_ms * 1e6) as u64 + 2 * self.period_ns()
+        self.heartbeat_timeout_ns() + 2 * self.period_ns()
     }
 }
 

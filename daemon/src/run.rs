@@ -43,7 +43,7 @@ pub fn loop_setup(cfg: &DaemonConfig) -> LoopSetup {
         period_ns: cfg.period_ns(),
         thresholds: Thresholds {
             sensor_stale_ns: cfg.sensor_stale_ns(),
-            heartbeat_timeout_ns: ms(cfg.drives.heartbeat_timeout_ms),
+            heartbeat_timeout_ns: cfg.heartbeat_timeout_ns(),
             arming_timeout_ns: ms(cfg.drives.arming_timeout_ms),
             tilt_rad: control.limits.tilt_rad,
             repeat_ns: ms(100.0),

@@ -230,6 +230,9 @@ proptest! {
                 // What `run` does with it before the bus: builds the loop, infallibly.
                 let setup = loop_setup(&cfg);
                 prop_assert_eq!(setup.period_ns, cfg.period_ns());
+                // The loop runs on the limits the worst-case figures are computed from.
+                prop_assert_eq!(setup.thresholds.sensor_stale_ns, cfg.sensor_stale_ns());
+                prop_assert_eq!(setup.thresholds.heartbeat_timeout_ns, cfg.heartbeat_timeout_ns());
                 prop_assert!(setup.period_ns > 0);
                 // And the protection holds in time.
                 let sensor = silence_to_zero_torque_ns(&cfg, false) as f64;
