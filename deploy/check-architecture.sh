@@ -1,0 +1,43 @@
+#!/usr/bin/env bash
+# Keeps the layout of docs/architecture.md: which crate may depend on which, shared dependencies
+# and the Rust version declared once in the workspace, no source file over 600 lines outside
+# tests, and documentation that builds without warnings. Exits non-zero naming what broke.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+fail=0
+# Every crate in `crate`'s normal (non-dev) dependency tree, one name per line.
+tree_of() { cargo tree --locked -p "$1" -e normal --prefix none | awk '{print $1}' | sort -u; }
+# forbid CRATE DEP...: none of DEP may be in CRATE's dependency tree.
+forbid() {
+    local crate=$1 tree
+    shift
+    tree=$(tree_of "$crate")
+    for dep in "$@"; do
+        if grep -qx -- "$dep" <<<"$tree"; then
+            echo "architecture: $crate depends on $dep (docs/architecture.md, \"May depend on\")"
+            fail=1
+        fi
+    done
+}
+
+# The pure core: no files, no formats, no randomness, no IPC.
+forbid control settings sim records figures os drivers ipc-types iceoryx2 toml csv rand rand_chacha rand_distr
+# The daemon links neither the simulator, nor the baselines, nor plotting or logging formats.
+forbid daemon sim plant-sim records figures monitor rand rand_chacha rand_distr plotters csv serde_json mcap
+# Clients draw and record without the simulator or the controller.
+forbid monitor plant-sim sim control settings
+# Drawing knows records, not the simulator.
+forbid figures sim plant-sim control iceoryx2
+forbid records sim plant-sim control figures
+
+python3 deploy/check-workspace.py || fail=1
+
+echo "== cargo doc (warnings are errors)"
+RUSTDOCFLAGS="-D warnings" cargo doc --workspace --no-deps --release --locked --quiet || fail=1
+
+if [ "$fail" -ne 0 ]; then
+    echo "architecture check failed"
+    exit 1
+fi
+echo "architecture check: ok"
