@@ -1,0 +1,138 @@
+//! What the machine is told about the bus in one period: the drives' status, which sensor is
+//! silent, and the command frames of another controller, with the one sentence that refuses an
+//! arm while such a controller is heard.
+
+use core::fmt::Write;
+
+use ipc_types::Text;
+
+use super::ms;
+
+/// What one drive last told us.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct DriveStatus {
+    /// CLOCK_MONOTONIC of the last heartbeat, ns.
+    pub last_heartbeat_ns: Option<u64>,
+    /// The heartbeat's axis state is CLOSED_LOOP_CONTROL.
+    pub closed_loop: bool,
+    /// The heartbeat's axis error bits.
+    pub axis_error: u32,
+}
+
+/// The sensors whose freshness is watched.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Sensor {
+    ImuPitch,
+    ImuYaw,
+    EncoderRight,
+    EncoderLeft,
+}
+
+impl Sensor {
+    pub const ALL: [Sensor; 4] = [
+        Sensor::ImuPitch,
+        Sensor::ImuYaw,
+        Sensor::EncoderRight,
+        Sensor::EncoderLeft,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Sensor::ImuPitch => "IMU pitch frame",
+            Sensor::ImuYaw => "IMU yaw frame",
+            Sensor::EncoderRight => "right encoder",
+            Sensor::EncoderLeft => "left encoder",
+        }
+    }
+}
+
+/// A command frame for the drives: only a controller sends these.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CommandFrame {
+    Estop,
+    SetAxisState,
+    SetControllerMode,
+    SetInputTorque,
+    ClearErrors,
+}
+
+impl CommandFrame {
+    /// The CANSimple name.
+    pub fn name(self) -> &'static str {
+        match self {
+            CommandFrame::Estop => "Estop",
+            CommandFrame::SetAxisState => "Set_Axis_State",
+            CommandFrame::SetControllerMode => "Set_Controller_Mode",
+            CommandFrame::SetInputTorque => "Set_Input_Torque",
+            CommandFrame::ClearErrors => "Clear_Errors",
+        }
+    }
+
+    pub(super) const ALL: [CommandFrame; 5] = [
+        CommandFrame::Estop,
+        CommandFrame::SetAxisState,
+        CommandFrame::SetControllerMode,
+        CommandFrame::SetInputTorque,
+        CommandFrame::ClearErrors,
+    ];
+}
+
+/// A command frame for one of our drives that this daemon did not send (the bus never hands an
+/// endpoint its own frames).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ForeignFrame {
+    pub kind: CommandFrame,
+    /// The 11-bit CAN identifier.
+    pub can_id: u16,
+    /// The drive's node id.
+    pub node: u8,
+}
+
+impl ForeignFrame {
+    pub(super) fn describe(&self, out: &mut Text) {
+        let _ = write!(
+            out,
+            "{} ({:#05x}) to node {}",
+            self.kind.name(),
+            self.can_id,
+            self.node
+        );
+    }
+
+    /// Packed into 32 bits, for handing across threads in one atomic word.
+    pub fn pack(&self) -> u32 {
+        (self.kind as u32) << 24 | (self.node as u32) << 16 | self.can_id as u32
+    }
+
+    /// The inverse of [`ForeignFrame::pack`].
+    pub fn unpack(word: u32) -> Option<Self> {
+        let kind = *CommandFrame::ALL.get((word >> 24) as usize)?;
+        Some(ForeignFrame {
+            kind,
+            node: (word >> 16) as u8,
+            can_id: word as u16,
+        })
+    }
+}
+
+/// The last foreign frame heard, and when.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ForeignHeard {
+    pub frame: ForeignFrame,
+    pub at_ns: u64,
+}
+
+/// Why an arm is refused at `now_ns`, if it is: another controller was heard within
+/// `quiet_ns`. One sentence for the loop's event and the command's answer.
+pub fn foreign_refusal(heard: Option<ForeignHeard>, now_ns: u64, quiet_ns: u64) -> Option<Text> {
+    let heard = heard?;
+    let age = now_ns.saturating_sub(heard.at_ns);
+    if age >= quiet_ns {
+        return None;
+    }
+    let mut text = Text::empty();
+    let _ = write!(text, "arm refused: another controller on the bus: ");
+    heard.frame.describe(&mut text);
+    let _ = write!(text, " {:.0} ms ago", ms(age));
+    Some(text)
+}
