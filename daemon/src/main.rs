@@ -137,7 +137,8 @@ fn run(config: &Path, bus: Option<BusSpec>) -> ExitCode {
     match daemon::run::run(cfg, bus) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            tracing::error!("{e:#}");
+            // With every cause below it, as each part words it.
+            tracing::error!("{:#}", anyhow::Error::new(e));
             ExitCode::FAILURE
         }
     }
