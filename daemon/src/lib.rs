@@ -7,7 +7,6 @@ pub mod command_server;
 pub mod config;
 pub mod control_loop;
 pub mod control_thread;
-pub mod demo;
 pub mod ipc;
 pub mod loop_stats;
 pub mod odometry;

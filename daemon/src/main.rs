@@ -6,7 +6,6 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 use control::Surface;
 use daemon::config::{BusLoad, DaemonConfig, LoadError};
-use daemon::demo::DemoCase;
 use drivers::BusSpec;
 
 #[derive(Parser)]
@@ -26,23 +25,6 @@ enum Command {
         /// The bus, overriding the configuration's bus.default: can:IFACE or shm:NAME.
         #[arg(long, value_parser = parse_bus)]
         bus: Option<BusSpec>,
-    },
-    /// Run a paper case end to end: simulator, daemon and logger as separate processes.
-    Demo {
-        #[arg(long, value_enum, default_value = "circle")]
-        case: DemoCase,
-        /// shm (no setup needed) or can:IFACE (e.g. can:vcan0).
-        #[arg(long, default_value = "shm")]
-        bus: String,
-        /// Seconds of balancing.
-        #[arg(long, default_value_t = 40.0)]
-        seconds: f64,
-        /// Where the log, the CSV, the figures and the processes' logs go.
-        #[arg(long, default_value = "out/demo")]
-        out: PathBuf,
-        /// Folder with paper.toml, sim.toml and robot.toml (default: the source tree's deploy/config).
-        #[arg(long)]
-        config_dir: Option<PathBuf>,
     },
     /// Validate a configuration and check its gains: exit 0 when everything is stable, 2 otherwise.
     CheckConfig {
@@ -148,30 +130,5 @@ fn main() -> ExitCode {
     match Cli::parse().command {
         Command::CheckConfig { file } => check_config(&file),
         Command::Run { config, bus } => run(&config, bus),
-        Command::Demo {
-            case,
-            bus,
-            seconds,
-            out,
-            config_dir,
-        } => {
-            if !(seconds.is_finite() && seconds > 0.0) {
-                eprintln!("error: --seconds must be a finite number > 0 (got {seconds})");
-                return ExitCode::from(2);
-            }
-            match daemon::demo::run(daemon::demo::DemoArgs {
-                case,
-                bus,
-                seconds,
-                out,
-                config_dir,
-            }) {
-                Ok(()) => ExitCode::SUCCESS,
-                Err(e) => {
-                    eprintln!("error: {e:#}");
-                    ExitCode::FAILURE
-                }
-            }
-        }
     }
 }

@@ -1,6 +1,7 @@
 //! Every program that takes a bus refuses an empty or malformed name at once, naming it: the
-//! daemon (`--bus`, `bus.default`, `demo --bus`), the simulator and `balanced-bus`. None of them
-//! may hang on it (`balanced-bus dump shm:` once joined a bus with no name and waited forever).
+//! daemon (`--bus`, `bus.default`), `balanced-demo --bus`, the simulator and `balanced-bus`.
+//! None of them may hang on it (`balanced-bus dump shm:` once joined a bus with no name and
+//! waited forever).
 
 use std::io::Read;
 use std::path::Path;
@@ -80,6 +81,7 @@ fn bus_option_is_a_usage_error(exe: &Path, config: &str, bus: &str, words: &str)
 #[test]
 fn the_daemon_refuses_bad_bus_names_on_the_command_line_in_its_config_and_in_the_demo() {
     let balanced = binary("balanced");
+    let demo = binary("balanced-demo");
     let scratch = scratch("bad_bus_daemon");
     for &(bus, words) in BAD {
         bus_option_is_a_usage_error(&balanced, "paper.toml", bus, words);
@@ -109,9 +111,8 @@ fn the_daemon_refuses_bad_bus_names_on_the_command_line_in_its_config_and_in_the
 
         let out = scratch.join("demo");
         let (code, err) = run_quick(
-            &balanced,
+            &demo,
             &[
-                "demo",
                 "--seconds",
                 "1",
                 "--bus",
@@ -120,7 +121,7 @@ fn the_daemon_refuses_bad_bus_names_on_the_command_line_in_its_config_and_in_the
                 out.to_str().unwrap(),
             ],
         );
-        assert_refused("balanced demo --bus", code, &err, bus, words);
+        assert_refused("balanced-demo --bus", code, &err, bus, words);
     }
 }
 

@@ -144,8 +144,8 @@ fn logger_and_monitor_see_a_consistent_run_and_sigterm_leaves_idle_drives_and_a_
 #[test]
 fn the_readme_demo_runs_and_leaves_a_log_and_figures() {
     let dir = scratch("demo");
-    let out = Command::new(binary("balanced"))
-        .args(["demo", "--case", "line", "--seconds", "4", "--out"])
+    let out = Command::new(binary("balanced-demo"))
+        .args(["--case", "line", "--seconds", "4", "--out"])
         .arg(&dir)
         .current_dir(repo())
         .output()
