@@ -4,7 +4,7 @@
 use std::hint::black_box;
 use std::time::Instant;
 
-use control::config::paper_defaults;
+use control::paper_defaults;
 use control::{Controller, Measurement, Pose, Reference, Surface};
 use criterion::Criterion;
 

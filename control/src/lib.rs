@@ -1,13 +1,14 @@
 //! Pure maths of the balancing controller of "Robust Tracking Control for Self-balancing Mobile
 //! Robots Using Disturbance Observer": the model (1)–(5) with its misprints corrected, the
 //! velocity law (17), the nonlinear disturbance observer (23), the sliding-mode torques (33) and
-//! (39), the gain check, reference trajectories, the offline simulator core and the baseline
-//! controllers it compares the scheme with; and a disturbance-compensated sliding surface
-//! (docs/compensated-surface.md).
+//! (39), the gain check, reference trajectories, and a disturbance-compensated sliding surface
+//! (docs/compensated-surface.md); the typed configuration sections with their validation and
+//! the paper's parameters as values.
 //!
-//! No I/O and no allocation happen in [`Controller::step`]; binaries own clocks, buses and threads.
+//! No files, no I/O and no allocation in [`Controller::step`]: the configuration file is read by
+//! the `settings` crate, the offline simulator and the baselines live in `sim`, and binaries own
+//! clocks, buses and threads.
 
-pub mod baselines;
 pub mod compensated;
 pub mod config;
 pub mod controller;
@@ -16,19 +17,18 @@ pub mod kinematics;
 pub mod law;
 pub mod model;
 pub mod observer;
+pub mod paper;
 pub mod params;
 pub mod reference;
-pub mod sim;
 pub mod smc;
+pub mod validation;
 
-#[cfg(test)]
-mod paper_tests;
-
-pub use config::{ConfigError, ControlConfig, Gains, Limits, Surface, Switching};
+pub use config::{ControlConfig, Gains, Limits, Surface, Switching};
 pub use controller::{ControlOutput, Controller, Measurement};
 pub use kinematics::{Pose, PoseError, RefSample};
 pub use law::TrackingLaw;
 pub use model::{Model, PlantState, Torques};
+pub use paper::paper_defaults;
 pub use params::RobotParams;
-pub use reference::{Profile, Reference, VelocityTable};
-pub use sim::{Disturbance, Metrics, OfflineSim, TraceRow};
+pub use reference::{Profile, Reference, TableError, VelocityTable};
+pub use validation::Invalid;

@@ -133,9 +133,8 @@ impl Model {
     }
 
     /// The model with the sign of g21 as the paper prints it: physically wrong, kept to show
-    /// that it fails.
-    #[cfg(test)]
-    pub(crate) fn with_printed_g21(mut self) -> Self {
+    /// that it fails (`sim/tests/paper_claims.rs` runs it); no controller is built on it.
+    pub fn with_printed_g21(mut self) -> Self {
         self.g21_sign = -1.0;
         self
     }

@@ -2,7 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::config::ConfigError;
+use crate::validation::{positive, Invalid};
 
 /// Parameters of the model (1). Field names follow the paper's symbols.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -30,7 +30,7 @@ pub struct RobotParams {
 
 impl RobotParams {
     /// Every parameter is a mass, length, inertia or acceleration: finite and strictly positive.
-    pub fn validate(&self, section: &str) -> Result<(), ConfigError> {
+    pub fn validate(&self, section: &str) -> Result<(), Invalid> {
         let fields = [
             ("mp", self.mp),
             ("l", self.l),
@@ -43,7 +43,7 @@ impl RobotParams {
             ("j_delta", self.j_delta),
         ];
         for (name, value) in fields {
-            crate::config::positive(section, name, value)?;
+            positive(section, name, value)?;
         }
         Ok(())
     }

@@ -1,16 +1,27 @@
 //! Reference trajectories: the pose q_r of (6) driven by a velocity profile z_r(t).
 
-use serde::Deserialize;
 use thiserror::Error;
 
 use crate::kinematics::{Pose, RefSample};
 
-/// Why a velocity profile was refused.
-#[derive(Debug, Error, PartialEq)]
-pub enum ProfileError {
-    #[error("velocity profile line {line}: {reason}")]
-    Row { line: u64, reason: String },
-    #[error("velocity profile has no rows")]
+/// Why a point of a velocity table was refused.
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum PointFault {
+    #[error("{name} is not finite ({value})")]
+    NotFinite { name: &'static str, value: f64 },
+    #[error("first t must be 0 (got {t})")]
+    FirstNotZero { t: f64 },
+    #[error("t must increase (got {t} after {prev})")]
+    NotIncreasing { t: f64, prev: f64 },
+}
+
+/// Why a velocity table could not be built.
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum TableError {
+    /// The point at `index` (0 = the first) is refused.
+    #[error("point {index}: {fault}")]
+    Point { index: usize, fault: PointFault },
+    #[error("a velocity table needs at least one point")]
     Empty,
 }
 
@@ -22,52 +33,38 @@ pub struct VelocityTable {
     omega: Vec<f64>,
 }
 
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
-struct ProfileRow {
-    t: f64,
-    v: f64,
-    omega: f64,
-}
-
 impl VelocityTable {
-    /// Parses CSV with the header `t,v,omega` (s, m/s, rad/s); times start at 0 and increase.
-    pub fn from_csv(text: &str) -> Result<Self, ProfileError> {
-        let mut reader = csv::ReaderBuilder::new()
-            .trim(csv::Trim::All)
-            .from_reader(text.as_bytes());
+    /// Builds a table from its points (t, v, ω) in s, m/s, rad/s: all finite, times starting at
+    /// 0 and increasing. The points are taken one at a time and the first refused one stops the
+    /// build, so that a reader handing them over as it parses them reports the first fault in
+    /// the order of its input.
+    pub fn from_points(
+        points: impl IntoIterator<Item = (f64, f64, f64)>,
+    ) -> Result<Self, TableError> {
         let mut table = Self {
             t: Vec::new(),
             v: Vec::new(),
             omega: Vec::new(),
         };
-        for row in reader.deserialize::<ProfileRow>() {
-            let row = row.map_err(|e| ProfileError::Row {
-                line: e.position().map_or(0, |p| p.line()),
-                reason: e.to_string(),
-            })?;
-            let line = table.t.len() as u64 + 2;
-            let bad = |reason: String| ProfileError::Row { line, reason };
-            for (name, x) in [("t", row.t), ("v", row.v), ("omega", row.omega)] {
-                if !x.is_finite() {
-                    return Err(bad(format!("{name} is not finite ({x})")));
+        for (t, v, omega) in points {
+            let index = table.t.len();
+            let bad = |fault: PointFault| TableError::Point { index, fault };
+            for (name, value) in [("t", t), ("v", v), ("omega", omega)] {
+                if !value.is_finite() {
+                    return Err(bad(PointFault::NotFinite { name, value }));
                 }
             }
             match table.t.last() {
-                None if row.t != 0.0 => {
-                    return Err(bad(format!("first t must be 0 (got {})", row.t)))
-                }
-                Some(&prev) if row.t <= prev => {
-                    return Err(bad(format!("t must increase (got {} after {prev})", row.t)))
-                }
+                None if t != 0.0 => return Err(bad(PointFault::FirstNotZero { t })),
+                Some(&prev) if t <= prev => return Err(bad(PointFault::NotIncreasing { t, prev })),
                 _ => {}
             }
-            table.t.push(row.t);
-            table.v.push(row.v);
-            table.omega.push(row.omega);
+            table.t.push(t);
+            table.v.push(v);
+            table.omega.push(omega);
         }
         if table.t.is_empty() {
-            return Err(ProfileError::Empty);
+            return Err(TableError::Empty);
         }
         Ok(table)
     }
@@ -235,8 +232,9 @@ mod tests {
     }
 
     #[test]
-    fn a_csv_profile_interpolates_and_holds() {
-        let table = VelocityTable::from_csv("t,v,omega\n0,0,0\n2,0.4,0.2\n4, 0.4 ,0\n").unwrap();
+    fn a_table_interpolates_and_holds() {
+        let table = VelocityTable::from_points([(0.0, 0.0, 0.0), (2.0, 0.4, 0.2), (4.0, 0.4, 0.0)])
+            .unwrap();
         let mut r = Reference::new(Profile::Table(table), Pose::default());
         let s = r.sample();
         assert_eq!((s.v, s.omega, s.v_dot, s.omega_dot), (0.0, 0.0, 0.2, 0.1));
@@ -260,33 +258,24 @@ mod tests {
     }
 
     #[test]
-    fn bad_profiles_name_the_line() {
-        let cases = [
-            (
-                "t,v,omega\n0,0,0\n1,0.1,nan\n",
-                "line 3",
-                "omega is not finite",
+    fn bad_points_are_named_by_their_index() {
+        let nan = (1.0, 0.1, f64::NAN);
+        let err = VelocityTable::from_points([(0.0, 0.0, 0.0), nan]).unwrap_err();
+        assert!(
+            matches!(
+                err,
+                TableError::Point {
+                    index: 1,
+                    fault: PointFault::NotFinite { name: "omega", .. }
+                }
             ),
-            (
-                "t,v,omega\n0,0,0\n1,0.1,0\n1,0.2,0\n",
-                "line 4",
-                "t must increase",
-            ),
-            ("t,v,omega\n0.5,0,0\n", "line 2", "first t must be 0"),
-            ("t,v,omega\n0,0\n", "line 2", ""),
-            ("t,v,w\n0,0,0\n", "line", "omega"),
-            ("t,v,omega\n0,fast,0\n", "line 2", ""),
-        ];
-        for (text, line, reason) in cases {
-            let msg = VelocityTable::from_csv(text).unwrap_err().to_string();
-            assert!(
-                msg.contains(line) && msg.contains(reason),
-                "{text:?}: {msg}"
-            );
-        }
-        assert_eq!(
-            VelocityTable::from_csv("t,v,omega\n"),
-            Err(ProfileError::Empty)
+            "{err}"
         );
+        let err = VelocityTable::from_points([(0.5, 0.0, 0.0)]).unwrap_err();
+        assert_eq!(err.to_string(), "point 0: first t must be 0 (got 0.5)");
+        let err = VelocityTable::from_points([(0.0, 0.0, 0.0), (1.0, 0.0, 0.0), (1.0, 0.2, 0.0)])
+            .unwrap_err();
+        assert_eq!(err.to_string(), "point 2: t must increase (got 1 after 1)");
+        assert_eq!(VelocityTable::from_points([]), Err(TableError::Empty));
     }
 }

@@ -59,9 +59,9 @@ pub fn chi_compensated(
     chi(dyn_, vc_dot, theta_dot, lambda2, lambda3) + lambda2 * lambda3 * theta_star_dot
 }
 
-/// χ as the paper prints it, kept to show that it breaks (34).
-#[cfg(test)]
-pub(crate) fn chi_printed(
+/// χ as the paper prints it, kept to show that it breaks (34) (the paper's claims are checked
+/// against it in `sim/tests/paper_claims.rs`); no controller uses it.
+pub fn chi_printed(
     dyn_: &Dynamics,
     vc_dot: f64,
     theta_dot: f64,

@@ -1,7 +1,7 @@
 //! The Lyapunov argument of the velocity law (17), checked numerically along (8).
 
-use control::config::paper_defaults;
 use control::kinematics::{error_rates, lyapunov_v0, phi, velocity_law, PoseError, RefSample};
+use control::paper_defaults;
 use rand::{rngs::StdRng, Rng, SeedableRng};
 
 /// V0 of (10) at an error state, with x̄_e from the law at that state.

@@ -4,7 +4,7 @@
 //! Modelling assumptions shared with the paper's decoupled model: rolling without slipping,
 //! a planar body pendulum on the axle, and a constant body yaw inertia Jδ.
 
-use control::{config::paper_defaults, Model, PlantState, RobotParams, Torques};
+use control::{paper_defaults, Model, PlantState, RobotParams, Torques};
 use nalgebra::{Matrix3, Vector3};
 use rand::{rngs::StdRng, Rng, SeedableRng};
 

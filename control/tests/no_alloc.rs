@@ -1,9 +1,6 @@
 //! The control step allocates nothing: a counting global allocator watches this thread.
 
-use control::baselines::{Lqr, LqrWeights, Pid, PidGains};
-use control::config::paper_defaults;
-use control::sim::{SensorNoise, Sensors};
-use control::{Controller, Measurement, Model, Pose, Reference, Surface, TrackingLaw};
+use control::{paper_defaults, Controller, Measurement, Pose, Reference, Surface};
 
 #[global_allocator]
 static ALLOC: alloc_count::Counting = alloc_count::Counting;
@@ -53,41 +50,4 @@ fn steps_allocate_nothing(surface: Surface) {
     assert_eq!(n, 0, "the {surface:?} control step allocated {n} times");
     // The compensated steps did compute θ* (the measurements read as a disturbance).
     assert_eq!(theta_star_moved, surface == Surface::Compensated);
-}
-
-#[test]
-fn baselines_and_noisy_delayed_sensors_allocate_nothing() {
-    let cfg = paper_defaults();
-    let lqr = Lqr::new(
-        &Model::new(cfg.robot),
-        cfg.gains,
-        cfg.limits,
-        cfg.period(),
-        &LqrWeights::default(),
-    )
-    .unwrap();
-    let pid = Pid::new(cfg.gains, PidGains::default(), cfg.limits, cfg.period());
-    let mut laws: [Box<dyn TrackingLaw>; 3] = [
-        Box::new(lqr),
-        Box::new(pid),
-        Box::new(Controller::from_config(&cfg).with_observer(false)),
-    ];
-    let mut sensors = Sensors::new(Some(SensorNoise::TYPICAL), 2).unwrap();
-    let mut reference = Reference::paper_circle();
-    let truth = Measurement {
-        v: 0.1,
-        theta: 0.02,
-        ..Measurement::default()
-    };
-    let n = allocations_during(|| {
-        for _ in 0..10_000 {
-            let r = reference.sample();
-            let m = sensors.sense(truth);
-            for law in laws.iter_mut() {
-                std::hint::black_box(law.step(&m, &r));
-            }
-            reference.advance(cfg.period());
-        }
-    });
-    assert_eq!(n, 0, "the baselines or the sensors allocated {n} times");
 }

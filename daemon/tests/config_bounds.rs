@@ -254,7 +254,7 @@ proptest! {
                 .iter()
                 .any(|key| text.contains(key));
                 // TOML itself refuses a u32 out of range or a float where an integer goes.
-                let parse = matches!(&e, LoadError::Config(control::ConfigError::Parse { .. }));
+                let parse = matches!(&e, LoadError::Config(settings::ConfigError::Parse { .. }));
                 prop_assert!(named || parse, "{text}");
             }
         }

@@ -1,11 +1,11 @@
 //! Reading a `balanced-log` recording back: its channels, its records, and the
-//! [`control::TraceRow`]s that `plant_sim::figures` plots.
+//! [`sim::TraceRow`]s that `plant_sim::figures` plots.
 
 use std::path::{Path, PathBuf};
 
-use control::TraceRow;
 use serde::de::DeserializeOwned;
 use serde::Serialize;
+use sim::TraceRow;
 
 use crate::records::{
     EventRecord, LoopStatsRecord, ObserverRecord, Recorded, StateRecord, TruthRecord,

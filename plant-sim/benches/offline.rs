@@ -2,10 +2,10 @@
 
 use std::hint::black_box;
 
-use control::config::paper_defaults;
-use control::Disturbance;
+use control::paper_defaults;
 use criterion::Criterion;
 use plant_sim::offline::{Case, OfflineRun};
+use sim::Disturbance;
 
 fn run() -> OfflineRun {
     OfflineRun {

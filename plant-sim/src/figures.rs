@@ -17,11 +17,11 @@
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
-use control::TraceRow;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 use plotters::style::{register_font, FontStyle};
+use sim::TraceRow;
 
 /// Width of every figure, pixels.
 pub const WIDTH: u32 = 1200;

@@ -8,13 +8,13 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use clap::{Parser, Subcommand};
-use control::sim::Disturbance;
-use control::{gaincheck, ControlConfig, Model, Surface};
+use control::{gaincheck, Model, Surface};
 use drivers::BusSpec;
 use plant_sim::offline::{load_profile, write_outputs, Case, OfflineError, OfflineRun};
 use plant_sim::realtime::{Faults, Scenario, Silence};
 use plant_sim::sim_config::SimConfig;
 use plant_sim::study::{write_outputs as write_study, Study};
+use sim::Disturbance;
 
 #[derive(Parser)]
 #[command(name = "balanced-sim", version, about)]
@@ -198,8 +198,8 @@ fn study(
     let started = Instant::now();
     let setup = (|| -> anyhow::Result<Study> {
         let cfg = match config {
-            Some(path) => ControlConfig::load(path)?,
-            None => control::config::paper_defaults(),
+            Some(path) => settings::load_control(path)?,
+            None => control::paper_defaults(),
         };
         let jobs = match jobs {
             Some(0) => anyhow::bail!("--jobs must be at least 1"),
@@ -296,8 +296,8 @@ fn main() -> ExitCode {
             let started = Instant::now();
             let run = (|| -> Result<_, OfflineError> {
                 let mut cfg = match &config {
-                    Some(path) => ControlConfig::load(path)?,
-                    None => control::config::paper_defaults(),
+                    Some(path) => settings::load_control(path)?,
+                    None => control::paper_defaults(),
                 };
                 if let Some(rate) = rate {
                     cfg.rate_hz = positive("rate", rate)?;

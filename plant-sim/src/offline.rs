@@ -5,10 +5,10 @@ use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 
-use control::reference::ProfileError;
-use control::sim::{Disturbance, Metrics, TraceRow};
-use control::{ConfigError, ControlConfig, Profile, Reference, Surface, VelocityTable};
+use control::{ControlConfig, Profile, Reference, Surface, VelocityTable};
 use serde::Serialize;
+use settings::{ConfigError, ProfileError};
+use sim::{Disturbance, Metrics, TraceRow};
 use thiserror::Error;
 
 /// The paper's two reference cases (§IV).
@@ -112,7 +112,7 @@ struct MetricsFile<'a> {
 impl OfflineRun {
     /// Simulates the run in memory.
     pub fn simulate(&self) -> Outcome {
-        let (rows, metrics) = control::sim::simulate(
+        let (rows, metrics) = sim::simulate(
             &self.config,
             self.case.reference(self.profile.as_ref()),
             self.disturbance,
@@ -132,7 +132,7 @@ pub fn load_profile(path: &Path) -> Result<VelocityTable, OfflineError> {
         path: path.to_path_buf(),
         source,
     })?;
-    VelocityTable::from_csv(&text).map_err(|source| OfflineError::Profile {
+    settings::parse_profile(&text).map_err(|source| OfflineError::Profile {
         path: path.to_path_buf(),
         source,
     })

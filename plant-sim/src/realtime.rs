@@ -11,7 +11,6 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
-use control::sim::{Disturbance, MAX_PLANT_STEP_S};
 use control::{Model, PlantState, Torques};
 use drivers::{
     AnyBus, AxisState, BusSpec, CanFrame, Direction, Message, NodeMap, OdriveFirmware, Wheel,
@@ -22,6 +21,7 @@ use ipc_types::{ServiceNames, TruthSample};
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 use rand_distr::{Distribution, Normal};
+use sim::{Disturbance, MAX_PLANT_STEP_S};
 
 use crate::drives::Axis;
 use crate::sim_config::{DisturbanceProfile, SimConfig};
@@ -503,7 +503,7 @@ mod tests {
 
     #[test]
     fn a_held_robot_stays_put_and_a_fallen_one_lies_still() {
-        let cfg = control::config::paper_defaults();
+        let cfg = control::paper_defaults();
         let mut robot = Robot {
             model: Model::new(cfg.robot),
             state: PlantState::default(),

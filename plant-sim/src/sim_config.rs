@@ -3,9 +3,9 @@
 
 use std::path::{Path, PathBuf};
 
-use control::config::{parse_robot, ConfigError};
 use control::RobotParams;
 use serde::Deserialize;
+use settings::{parse_robot, ConfigError};
 
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -141,16 +141,13 @@ fn finite(key: &str, values: &[f64]) -> Result<(), ConfigError> {
 
 impl SimConfig {
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
-        let read = control::config::read;
+        let read = settings::read;
         let text = read(path)?;
         let file: SimFile = toml::from_str(&text).map_err(|e| ConfigError::Parse {
             path: path.to_path_buf(),
             message: e.to_string(),
         })?;
-        let robot_path = path
-            .parent()
-            .unwrap_or(Path::new("."))
-            .join(&file.robot_params);
+        let robot_path = settings::resolve(path, &file.robot_params);
         let mut robot = parse_robot(&robot_path, &read(&robot_path)?)?;
         positive("rate_hz", file.rate_hz)?;
         positive("plant.mp_scale", file.plant.mp_scale)?;

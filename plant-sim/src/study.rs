@@ -10,12 +10,13 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Mutex;
 
-use control::baselines::{Lqr, LqrWeights, Pid, PidGains, RiccatiError};
-use control::sim::{run_to_end, OfflineSim, SensorError, SensorNoise, Sensors};
-use control::{ControlConfig, Controller, Disturbance, Gains, Metrics, Model, Surface};
-use control::{RobotParams, TrackingLaw};
-use control::{Switching, TraceRow};
+use control::TrackingLaw;
+use control::{ControlConfig, Controller, Gains, Model, RobotParams, Surface, Switching};
 use serde::Serialize;
+use sim::baselines::{Lqr, LqrWeights, Pid, PidGains, RiccatiError};
+use sim::{
+    run_to_end, Disturbance, Metrics, OfflineSim, SensorError, SensorNoise, Sensors, TraceRow,
+};
 use thiserror::Error;
 
 use crate::figures::{self, Bar, BarSeries, FiguresError};

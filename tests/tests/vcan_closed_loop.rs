@@ -10,11 +10,10 @@
 
 use std::time::Duration;
 
-use control::config::paper_defaults;
-use control::sim::simulate;
-use control::{Disturbance, Metrics, Reference};
+use control::{paper_defaults, Reference};
 use e2e::*;
 use ipc_types::Mode;
+use sim::{simulate, Disturbance, Metrics};
 
 fn offline_first_20s(reference: Reference) -> Metrics {
     simulate(

@@ -5,7 +5,7 @@
 use nalgebra::{DMatrix, SMatrix, Vector3};
 use thiserror::Error;
 
-use crate::model::Model;
+use control::model::Model;
 
 /// Why an LQR design failed.
 #[derive(Debug, Error, PartialEq)]
@@ -166,7 +166,7 @@ mod tests {
 
     #[test]
     fn the_upright_robot_is_open_loop_unstable_and_the_lqr_stabilises_it() {
-        let model = Model::new(crate::config::paper_defaults().robot);
+        let model = Model::new(control::paper_defaults().robot);
         let (a, b) = pitch_linearisation(&model);
         let (phi, gamma) = zoh(&a, &b, 1e-3);
         assert!(

@@ -1,10 +1,9 @@
 //! The baselines the study compares the paper's scheme with: each balances and tracks both paper
 //! cases on the shared velocity law (17), and each depends on what it is built from.
 
-use control::baselines::{Lqr, LqrWeights, Pid, PidGains};
-use control::config::paper_defaults;
-use control::sim::{run_to_end, OfflineSim};
-use control::{Controller, Disturbance, Metrics, Model, Reference, TrackingLaw};
+use control::{paper_defaults, Controller, Model, Reference, TrackingLaw};
+use sim::baselines::{Lqr, LqrWeights, Pid, PidGains};
+use sim::{run_to_end, Disturbance, Metrics, OfflineSim};
 
 fn run<C: TrackingLaw>(law: C, reference: Reference, scale: f64) -> Metrics {
     let cfg = paper_defaults();

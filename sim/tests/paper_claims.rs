@@ -1,14 +1,12 @@
-//! Checks of the paper's claims that need the misprinted forms, kept private to the crate.
+//! Checks of the paper's claims that need its misprinted forms (χ and the sign of g21 as
+//! printed), in the offline simulator.
 
 use rand::{rngs::StdRng, Rng, SeedableRng};
 
-use crate::config::{paper_defaults, ControlConfig};
-use crate::controller::Controller;
-use crate::gaincheck::{check, GainFault};
-use crate::model::{Model, Torques};
-use crate::reference::Reference;
-use crate::sim::{Disturbance, Metrics, OfflineSim};
-use crate::smc::{c_theta, chi, chi_printed, sigma, switch};
+use control::gaincheck::{check, GainFault};
+use control::smc::{c_theta, chi, chi_printed, sigma, switch};
+use control::{paper_defaults, ControlConfig, Controller, Model, Reference, Torques};
+use sim::{Disturbance, Metrics, OfflineSim};
 
 /// σ̇ computed from the plant with the true disturbance, minus what (35) says it is.
 fn sigma_dot_residual(printed: bool, rng: &mut StdRng) -> (f64, f64) {

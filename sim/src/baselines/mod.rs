@@ -11,10 +11,10 @@ pub use lqr::{Lqr, LqrWeights};
 pub use pid::{Pid, PidGains};
 pub use riccati::RiccatiError;
 
-use crate::controller::ControlOutput;
-use crate::kinematics::{PoseError, VelocityCommand};
-use crate::model::Torques;
-use crate::smc::WheelTorques;
+use control::controller::ControlOutput;
+use control::kinematics::{PoseError, VelocityCommand};
+use control::model::Torques;
+use control::smc::WheelTorques;
 
 /// The output of a baseline: (Cθ, Cδ) split over the wheels within `limit`. v̇_c, σ, s and D̂
 /// belong to the sliding-mode scheme and are left at 0.

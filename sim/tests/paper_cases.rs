@@ -2,9 +2,8 @@
 //! independent simulation (DESIGN §4): max |θ| ≈ 0.11 / 0.12 rad; case 1 y_e, δ_e below 1 mm /
 //! 1 mrad; case 2 y_e ≈ 0.024 m, δ_e ≈ 0.013 rad; x_e RMS ≈ 0.10 m in both. The bands are ±15 %.
 
-use control::config::paper_defaults;
-use control::sim::simulate;
-use control::{Disturbance, Metrics, Reference};
+use control::{paper_defaults, Reference};
+use sim::{simulate, Disturbance, Metrics};
 
 fn run(reference: Reference) -> Metrics {
     let (rows, metrics) = simulate(

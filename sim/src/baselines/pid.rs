@@ -2,10 +2,10 @@
 //! set-point (PI), pitch → Cθ (PID, derivative on the measured rate), yaw-rate error → Cδ (PI)
 //! (docs/controller-study.md, "PID cascade").
 
-use crate::config::{Gains, Limits};
-use crate::controller::{ControlOutput, Measurement};
-use crate::kinematics::{pose_error, velocity_law, RefSample};
-use crate::law::TrackingLaw;
+use control::controller::{ControlOutput, Measurement};
+use control::kinematics::{pose_error, velocity_law, RefSample};
+use control::TrackingLaw;
+use control::{Gains, Limits};
 
 /// Gains of the cascade.
 #[derive(Debug, Clone, Copy, PartialEq)]

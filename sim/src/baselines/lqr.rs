@@ -5,11 +5,11 @@
 use nalgebra::{Matrix1, SMatrix, Vector3};
 
 use super::riccati::{dare, pitch_linearisation, zoh, RiccatiError};
-use crate::config::{Gains, Limits};
-use crate::controller::{ControlOutput, Measurement};
-use crate::kinematics::{pose_error, velocity_law, RefSample};
-use crate::law::TrackingLaw;
-use crate::model::Model;
+use control::controller::{ControlOutput, Measurement};
+use control::kinematics::{pose_error, velocity_law, RefSample};
+use control::model::Model;
+use control::TrackingLaw;
+use control::{Gains, Limits};
 
 /// Weights of the quadratic cost ∫ zᵀQz + uᵀRu dt, diagonal, per channel.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -130,7 +130,7 @@ impl TrackingLaw for Lqr {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::config::paper_defaults;
+    use control::paper_defaults;
 
     #[test]
     fn gains_have_the_signs_of_a_balancing_robot() {

@@ -1,0 +1,174 @@
+//! The daemon's sections of a configuration file (`[rt]`, `[bus]`, `[drives]`, `[safety]`,
+//! `[reference]`, `[ipc]`) as plain typed values: every key required unless it says otherwise,
+//! unknown keys refused. Their bounds and cross-checks are the daemon's (`daemon::config`).
+
+use std::path::PathBuf;
+
+use serde::de::IgnoredAny;
+use serde::Deserialize;
+
+/// Real-time scheduling of the control thread.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RtConfig {
+    /// SCHED_FIFO priority, 1..=99.
+    pub priority: u8,
+    /// CPU to pin the control thread to; absent = no pinning.
+    #[serde(default)]
+    pub cpu: Option<usize>,
+    /// Refuse to run when SCHED_FIFO or mlockall is not permitted (instead of warning).
+    pub require_rt: bool,
+    /// Lock all memory (mlockall) so that page faults cannot stall the loop.
+    pub lock_memory: bool,
+    /// Hold a PM QoS request for at most this idle-exit latency, µs, on /dev/cpu_dma_latency
+    /// while running (0: CPUs stay out of deep idle states); absent: leave power management
+    /// alone.
+    #[serde(default)]
+    pub cpu_dma_latency_us: Option<u32>,
+    /// Keep the daemon's other threads (commands, publishing) off the control thread's CPU.
+    #[serde(default = "default_true")]
+    pub exclusive_cpu: bool,
+}
+
+fn default_true() -> bool {
+    true
+}
+
+/// Which bus, and how fast it is.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BusConfig {
+    /// `can:IFACE` (SocketCAN) or `shm:NAME` (the shared-memory bus); `--bus` overrides it.
+    pub default: String,
+    /// Bit rate of the CAN link, bit/s, for the bus-load estimate.
+    pub bitrate: u32,
+}
+
+/// ODrive firmware generation spoken on the bus.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+pub enum Firmware {
+    #[serde(rename = "0.6")]
+    V0_6,
+    #[serde(rename = "0.5")]
+    V0_5,
+}
+
+/// The two wheel drives.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DrivesConfig {
+    pub firmware: Firmware,
+    pub right_node: u8,
+    pub left_node: u8,
+    /// +1 or −1: positive motor turns move the wheel forward or backward.
+    pub right_direction: i8,
+    pub left_direction: i8,
+    /// Motor turns per wheel turn.
+    pub gear_ratio: f32,
+    /// The drive's own torque limit at the motor, N·m (the ODrive's `motor.config.torque_lim`):
+    /// `limits.torque_per_wheel_nm` may not ask for more than this × `gear_ratio`.
+    pub motor_torque_max_nm: f64,
+    /// A drive whose heartbeat is older than this is a fault, ms.
+    pub heartbeat_timeout_ms: f64,
+    /// Both drives must report closed-loop control within this time of the arm command, ms.
+    pub arming_timeout_ms: f64,
+}
+
+/// Fault thresholds.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SafetyConfig {
+    /// A sensor is stale when its last frame is older than this many periods…
+    pub sensor_stale_periods: u32,
+    /// …and older than this many milliseconds (the larger wins), so that a stall of the machine
+    /// is not mistaken for a silent sensor.
+    pub sensor_stale_min_ms: f64,
+    /// Arm the drives as soon as the daemon is up (otherwise wait for an arm command).
+    pub arm_on_start: bool,
+}
+
+/// What the robot tracks.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ReferenceKind {
+    /// Constant v with ω = 0.
+    Line,
+    /// Constant v and ω.
+    Circle,
+    /// A CSV velocity profile.
+    Profile,
+    /// Velocity commands from the command service; at rest until one arrives.
+    Commands,
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ReferenceConfig {
+    pub kind: ReferenceKind,
+    /// v_r, m/s (line and circle).
+    pub v: f64,
+    /// ω_r, rad/s (circle).
+    pub omega: f64,
+    /// q_r0 = (x, y, δ) relative to where the robot stands when it is armed.
+    pub start: [f64; 3],
+    /// CSV (`t,v,omega`) for `kind = "profile"`, relative to this file.
+    #[serde(default)]
+    pub profile: Option<PathBuf>,
+    /// Bounds on every reference, configured or commanded.
+    pub max_speed_m_s: f64,
+    pub max_yaw_rate_rad_s: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct IpcConfig {
+    /// Every service name starts with this.
+    pub prefix: String,
+    /// How often loop statistics are published, ms.
+    pub stats_interval_ms: f64,
+}
+
+/// The daemon's sections of one configuration file.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DaemonSections {
+    pub rt: RtConfig,
+    pub bus: BusConfig,
+    pub drives: DrivesConfig,
+    pub safety: SafetyConfig,
+    pub reference: ReferenceConfig,
+    pub ipc: IpcConfig,
+}
+
+/// The whole file as the daemon reads it: the controller's keys are accepted (their contents
+/// are checked by the controller's part), anything else unknown is refused.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(crate) struct DaemonFile {
+    #[allow(dead_code)]
+    robot_params: IgnoredAny,
+    #[allow(dead_code)]
+    rate_hz: IgnoredAny,
+    #[allow(dead_code)]
+    controller: IgnoredAny,
+    #[allow(dead_code)]
+    limits: IgnoredAny,
+    rt: RtConfig,
+    bus: BusConfig,
+    drives: DrivesConfig,
+    safety: SafetyConfig,
+    reference: ReferenceConfig,
+    ipc: IpcConfig,
+}
+
+impl From<DaemonFile> for DaemonSections {
+    fn from(f: DaemonFile) -> Self {
+        Self {
+            rt: f.rt,
+            bus: f.bus,
+            drives: f.drives,
+            safety: f.safety,
+            reference: f.reference,
+            ipc: f.ipc,
+        }
+    }
+}
