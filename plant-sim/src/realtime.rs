@@ -33,7 +33,7 @@ pub enum Scenario {
     Line,
     /// The paper's case 2 disturbances (the reference is the daemon's).
     Circle,
-    /// As configured in the file's [disturbance].
+    /// As configured in the file's `[disturbance]`.
     Config,
     /// No disturbance.
     Calm,

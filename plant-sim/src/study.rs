@@ -383,7 +383,7 @@ const TRACE_STRIDE: usize = 4;
 pub struct CellResult {
     pub cell: Cell,
     pub metrics: Metrics,
-    /// Every [`TRACE_STRIDE`]th row, for the conditions whose traces are plotted.
+    /// Every `TRACE_STRIDE`th row, for the conditions whose traces are plotted.
     pub trace: Vec<TraceRow>,
 }
 

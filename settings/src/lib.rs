@@ -1,5 +1,5 @@
 //! The configuration files: what `balanced` and `balanced-sim` read at start-up, read once and
-//! refused with the file or key at fault. A file is read bounded ([`read`]: a regular file of
+//! refused with the file or key at fault. A file is read bounded ([`read()`]: a regular file of
 //! at most [`MAX_FILE_BYTES`]) and parsed once ([`ConfigFile`]); the controller's sections are
 //! handed to `control` as typed parts to validate, the daemon's sections come back as plain
 //! typed values for the daemon to check against its bounds. The robot parameter file
