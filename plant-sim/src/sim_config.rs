@@ -143,10 +143,7 @@ impl SimConfig {
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
         let read = settings::read;
         let text = read(path)?;
-        let file: SimFile = toml::from_str(&text).map_err(|e| ConfigError::Parse {
-            path: path.to_path_buf(),
-            message: e.to_string(),
-        })?;
+        let file: SimFile = settings::parse_toml(path, &text)?;
         let robot_path = settings::resolve(path, &file.robot_params);
         let mut robot = parse_robot(&robot_path, &read(&robot_path)?)?;
         positive("rate_hz", file.rate_hz)?;

@@ -6,6 +6,7 @@
 use std::path::{Path, PathBuf};
 
 use control::{ControlConfig, Gains, Limits, RobotParams};
+use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 use toml::de::{DeTable, Deserializer};
 use toml::Spanned;
@@ -119,12 +120,18 @@ impl<'a> ConfigFile<'a> {
     }
 }
 
-/// Parses and validates a robot parameter file (a `[robot]` table).
-pub fn parse_robot(path: &Path, text: &str) -> Result<RobotParams, ConfigError> {
-    let file: RobotFile = toml::from_str(text).map_err(|e| ConfigError::Parse {
+/// Parses a TOML file of another schema (the robot parameters, the simulator's own file), the
+/// error naming `path` and pointing into the text.
+pub fn parse_toml<T: DeserializeOwned>(path: &Path, text: &str) -> Result<T, ConfigError> {
+    toml::from_str(text).map_err(|e| ConfigError::Parse {
         path: path.to_path_buf(),
         message: e.to_string(),
-    })?;
+    })
+}
+
+/// Parses and validates a robot parameter file (a `[robot]` table).
+pub fn parse_robot(path: &Path, text: &str) -> Result<RobotParams, ConfigError> {
+    let file: RobotFile = parse_toml(path, text)?;
     file.robot.validate("robot")?;
     Ok(file.robot)
 }

@@ -13,6 +13,6 @@ pub mod read;
 
 pub use daemon::DaemonSections;
 pub use error::ConfigError;
-pub use file::{load_control, parse_robot, ConfigFile, ControlFile, DAEMON_SECTIONS};
+pub use file::{load_control, parse_robot, parse_toml, ConfigFile, ControlFile, DAEMON_SECTIONS};
 pub use profile::{parse_profile, ProfileError};
 pub use read::{read, resolve, MAX_FILE_BYTES};
