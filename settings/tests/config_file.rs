@@ -216,3 +216,21 @@ fn the_daemon_sections_of_the_shipped_file_are_typed_from_the_same_parse() {
     let control = file.control(|_| Ok(ROBOT_TOML.to_string())).unwrap();
     assert_eq!(control, paper_defaults());
 }
+
+#[test]
+fn a_daemon_section_error_points_into_the_text_like_a_parse_of_it() {
+    let text = PAPER_TOML.replace("[safety]\n", "[safety]\nwatchdog = 1\n");
+    let err = ConfigFile::parse(Path::new("paper.toml"), &text)
+        .unwrap()
+        .daemon()
+        .unwrap_err();
+    let direct = toml::from_str::<toml::Table>(&text).map(|_| ());
+    assert!(direct.is_ok(), "the text itself is valid TOML");
+    let msg = err.to_string();
+    assert!(
+        msg.starts_with("paper.toml: TOML parse error at line ")
+            && msg.contains("watchdog = 1")
+            && msg.contains("unknown field `watchdog`"),
+        "{msg}"
+    );
+}
