@@ -56,7 +56,7 @@ pub enum MonitorError {
         detail: String,
     },
     #[error(transparent)]
-    Figures(#[from] plant_sim::figures::FiguresError),
+    Figures(#[from] figures::FiguresError),
 }
 
 impl MonitorError {

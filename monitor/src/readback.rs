@@ -1,5 +1,5 @@
 //! Reading a `balanced-log` recording back: its channels, its records, and the
-//! [`control::TraceRow`]s that `plant_sim::figures` plots.
+//! [`control::TraceRow`]s that the `figures` crate plots.
 
 use std::path::{Path, PathBuf};
 
@@ -202,5 +202,5 @@ pub fn plot(mcap: &Path, dir: &Path, title: &str) -> Result<Vec<PathBuf>, Monito
         path: dir.to_path_buf(),
         source,
     })?;
-    Ok(plant_sim::figures::write_figures(&rows, dir, title)?)
+    Ok(figures::write_figures(&rows, dir, title)?)
 }

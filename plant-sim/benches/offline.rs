@@ -27,10 +27,7 @@ fn main() {
     let dir = std::env::temp_dir().join(format!("balanced-bench-figures-{}", std::process::id()));
     std::fs::create_dir_all(&dir).expect("temp dir");
     c.bench_function("offline_circle_40s_figures", |b| {
-        b.iter(|| {
-            plant_sim::figures::write_figures(black_box(&outcome.rows), &dir, "bench")
-                .expect("figures")
-        })
+        b.iter(|| figures::write_figures(black_box(&outcome.rows), &dir, "bench").expect("figures"))
     });
     c.bench_function("offline_circle_40s_write_csv_json", |b| {
         b.iter(|| plant_sim::offline::write_outputs(black_box(&outcome), &dir).expect("outputs"))

@@ -2,7 +2,6 @@
 //! controller study run on it.
 
 pub mod drives;
-pub mod figures;
 pub mod offline;
 pub mod realtime;
 pub mod sim_config;

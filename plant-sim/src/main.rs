@@ -346,11 +346,7 @@ fn main() -> ExitCode {
                     Ok(Vec::new())
                 } else {
                     let title = format!("case {} ({} Hz)", case.name(), run.config.rate_hz);
-                    Ok(plant_sim::figures::write_figures(
-                        &outcome.rows,
-                        &out,
-                        &title,
-                    )?)
+                    Ok(figures::write_figures(&outcome.rows, &out, &title)?)
                 }
             });
             match written {

@@ -89,7 +89,7 @@ pub enum OfflineError {
         source: serde_json::Error,
     },
     #[error(transparent)]
-    Figures(#[from] crate::figures::FiguresError),
+    Figures(#[from] figures::FiguresError),
 }
 
 /// A finished run.

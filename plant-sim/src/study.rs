@@ -18,8 +18,8 @@ use control::{Switching, TraceRow};
 use serde::Serialize;
 use thiserror::Error;
 
-use crate::figures::{self, Bar, BarSeries, FiguresError};
 use crate::offline::Case;
+use figures::{self, Bar, BarSeries, FiguresError};
 
 /// Why a study could not complete.
 #[derive(Debug, Error)]
