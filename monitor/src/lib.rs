@@ -9,7 +9,6 @@ pub mod command;
 pub mod live;
 pub mod readback;
 pub mod recorder;
-pub mod records;
 pub mod tap;
 
 use std::net::SocketAddr;

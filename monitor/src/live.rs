@@ -11,11 +11,11 @@ use ipc_types::{
 };
 use serde::Serialize;
 
-use crate::records::{
-    EventRecord, LatencyRecord, LoopStatsRecord, ObserverRecord, StateRecord, TruthRecord,
-};
 use crate::tap::{client_node, monotonic_ns, Slot};
 use crate::MonitorError;
+use records::{
+    EventRecord, LatencyRecord, LoopStatsRecord, ObserverRecord, StateRecord, TruthRecord,
+};
 
 /// Which services are attached.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]

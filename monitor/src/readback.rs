@@ -1,16 +1,15 @@
 //! Reading a `balanced-log` recording back: its channels, its records, and the
-//! [`control::TraceRow`]s that the `figures` crate plots.
+//! [`TraceRow`]s that the `figures` crate plots.
 
 use std::path::{Path, PathBuf};
 
-use control::TraceRow;
 use serde::de::DeserializeOwned;
 use serde::Serialize;
 
-use crate::records::{
-    EventRecord, LoopStatsRecord, ObserverRecord, Recorded, StateRecord, TruthRecord,
-};
 use crate::MonitorError;
+use records::{
+    EventRecord, LoopStatsRecord, ObserverRecord, Recorded, StateRecord, TraceRow, TruthRecord,
+};
 
 /// One channel of the file, from its summary section.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize)]
@@ -116,76 +115,9 @@ pub fn read(path: &Path) -> Result<Recording, MonitorError> {
     Ok(rec)
 }
 
-/// Trace rows for the figures: one per state sample, with the observer estimate of the same
-/// control period (or the newest before it) and the newest true disturbance not later than the
-/// state sample (NaN without a simulator, which the figures leave out). Only the samples in
-/// Running are plotted when there are any (before and after, the reference is not tracked and
-/// the torques are zero); `t` counts seconds from the first plotted sample.
+/// Trace rows for the figures, see [`records::trace_rows`].
 pub fn trace_rows(rec: &Recording) -> Vec<TraceRow> {
-    let running = ipc_types::Mode::Running.code();
-    let any_running = rec.states.iter().any(|s| s.mode == running);
-    let mut states: Vec<&StateRecord> = rec
-        .states
-        .iter()
-        .filter(|s| !any_running || s.mode == running)
-        .collect();
-    states.sort_by_key(|s| s.seq);
-    let mut observers: Vec<&ObserverRecord> = rec.observers.iter().collect();
-    observers.sort_by_key(|o| o.seq);
-    let mut truths: Vec<&TruthRecord> = rec.truths.iter().collect();
-    truths.sort_by_key(|t| t.t_ns);
-
-    let t0 = states.first().map(|s| s.t_ns).unwrap_or(0);
-    let mut oi = 0;
-    let mut ti = 0;
-    let mut rows = Vec::with_capacity(states.len());
-    for s in states {
-        while oi + 1 < observers.len() && observers[oi + 1].seq <= s.seq {
-            oi += 1;
-        }
-        let d_hat = observers
-            .get(oi)
-            .filter(|o| o.seq <= s.seq)
-            .map(|o| o.d_hat)
-            .unwrap_or([f64::NAN; 3]);
-        while ti + 1 < truths.len() && truths[ti + 1].t_ns <= s.t_ns {
-            ti += 1;
-        }
-        let d = truths
-            .get(ti)
-            .filter(|t| t.t_ns <= s.t_ns)
-            .map(|t| t.d)
-            .unwrap_or([f64::NAN; 3]);
-        rows.push(TraceRow {
-            t: s.t_ns.saturating_sub(t0) as f64 * 1e-9,
-            x_world: s.x_world,
-            y_world: s.y_world,
-            delta: s.delta,
-            x_ref: s.x_ref,
-            y_ref: s.y_ref,
-            delta_ref: s.delta_ref,
-            x_e: s.x_e,
-            y_e: s.y_e,
-            delta_e: s.delta_e,
-            v: s.v,
-            theta: s.theta,
-            theta_dot: s.theta_dot,
-            omega: s.omega,
-            v_c: s.v_c,
-            omega_c: s.omega_c,
-            c_theta: s.c_theta,
-            c_delta: s.c_delta,
-            tau_right: s.tau_right,
-            tau_left: s.tau_left,
-            d1: d[0],
-            d2: d[1],
-            d3: d[2],
-            d1_hat: d_hat[0],
-            d2_hat: d_hat[1],
-            d3_hat: d_hat[2],
-        });
-    }
-    rows
+    records::trace_rows(&rec.states, &rec.observers, &rec.truths)
 }
 
 /// Reads `mcap` and writes the offline mode's figures into `dir` (created if missing).

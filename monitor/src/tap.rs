@@ -10,8 +10,8 @@ use iceoryx2::service::port_factory::PortFactory as _;
 use ipc_types::services::{open_topic, Svc, SUBSCRIBER_BUFFER};
 use ipc_types::{IpcError, ServiceNames};
 
-use crate::records::Recorded;
 use crate::MonitorError;
+use records::Recorded;
 
 /// A subscriber on one existing service.
 pub struct Tap<T: Recorded> {

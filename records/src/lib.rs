@@ -1,0 +1,105 @@
+//! One definition of every telemetry record and of the shapes that follow from it:
+//!
+//! - [`message`]: the JSON record of each iceoryx2 payload (MCAP, the Foxglove live view,
+//!   `balanced-monitor --json`), converted from the payload, with its JSON schema derived by
+//!   `schemars` from the same definition;
+//! - [`csv_row`]: the CSV row `balanced-log --csv` writes, built from those records;
+//! - [`trace`]: a recording read back into the [`TraceRow`]s that the figures plot.
+//!
+//! The payloads themselves (`#[repr(C)]`, zero-copy) are `ipc_types`'; this crate is what a
+//! client makes of them.
+
+pub mod csv_row;
+pub mod message;
+pub mod trace;
+
+use ipc_types::{EventSample, LoopStatsSample, ObserverSample, StateSample, Topic, TruthSample};
+use schemars::generate::SchemaSettings;
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
+
+/// The offline simulator's trace row, which a recording reads back into.
+pub use control::TraceRow;
+
+pub use csv_row::CsvRow;
+pub use message::{
+    cause_name, mode_name, EventRecord, LatencyRecord, LoopStatsRecord, ObserverRecord,
+    StateRecord, TruthRecord,
+};
+pub use trace::trace_rows;
+
+/// A payload that is recorded: its JSON record, its sequence number and its timestamp.
+pub trait Recorded: Topic {
+    type Record: Serialize + JsonSchema + for<'de> Deserialize<'de> + for<'a> From<&'a Self>;
+    /// The short name of the service (`state`, `sim/truth`, …), also the last part of the topic.
+    const SERVICE: &'static str;
+    /// The JSON-schema title, also the MCAP schema name.
+    const SCHEMA_NAME: &'static str;
+    fn seq(&self) -> u64;
+    fn t_ns(&self) -> u64;
+    fn record(&self) -> Self::Record {
+        Self::Record::from(self)
+    }
+}
+
+macro_rules! recorded {
+    ($t:ty, $r:ty, $service:literal, $schema:literal) => {
+        impl Recorded for $t {
+            type Record = $r;
+            const SERVICE: &'static str = $service;
+            const SCHEMA_NAME: &'static str = $schema;
+            fn seq(&self) -> u64 {
+                self.seq
+            }
+            fn t_ns(&self) -> u64 {
+                self.t_ns
+            }
+        }
+    };
+}
+
+recorded!(StateSample, StateRecord, "state", "balanced.StateSample.v1");
+recorded!(
+    ObserverSample,
+    ObserverRecord,
+    "observer",
+    "balanced.ObserverSample.v1"
+);
+recorded!(
+    LoopStatsSample,
+    LoopStatsRecord,
+    "loop_stats",
+    "balanced.LoopStatsSample.v1"
+);
+recorded!(
+    EventSample,
+    EventRecord,
+    "events",
+    "balanced.EventSample.v1"
+);
+recorded!(
+    TruthSample,
+    TruthRecord,
+    "sim/truth",
+    "balanced.TruthSample.v1"
+);
+
+/// The MCAP / live topic of a service: `/{prefix}/{service}`, e.g. `/balanced/state`.
+pub fn topic_name(prefix: &str, service: &str) -> String {
+    format!("/{prefix}/{service}")
+}
+
+/// The JSON schema of `R`: draft 2020-12, nested records written out in place (no `$ref`), so
+/// each channel's schema stands alone.
+pub fn schema<R: JsonSchema>() -> serde_json::Value {
+    let generator = SchemaSettings::draft2020_12()
+        .with(|s| s.inline_subschemas = true)
+        .into_generator();
+    generator.into_root_schema_for::<R>().to_value()
+}
+
+/// The schema of `R` as the bytes stored in MCAP.
+pub fn schema_bytes<R: JsonSchema>() -> Vec<u8> {
+    // A `Value` always serialises.
+    serde_json::to_vec(&schema::<R>()).unwrap_or_default()
+}

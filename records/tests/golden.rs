@@ -1,0 +1,215 @@
+//! The bytes of the recorded shapes, pinned: the JSON message of each payload, as MCAP stores it
+//! and Foxglove reads it, and the CSV header and rows of a state/observer/truth join. The golden
+//! files were written by the code before the records had a crate of their own; a change of a
+//! field's name, order, type or float formatting breaks this test.
+
+use ipc_types::{
+    histogram_bucket, Cause, EventSample, LatencySummary, LoopStatsSample, Mode, ObserverSample,
+    StateSample, Text, TruthSample, HISTOGRAM_BUCKETS, NO_SENSOR_FRAME,
+};
+use records::{CsvRow, ObserverRecord, Recorded, StateRecord, TruthRecord};
+
+const MESSAGES: &str = include_str!("golden/messages.jsonl");
+const CSV: &str = include_str!("golden/join.csv");
+
+/// Three control periods (the second saturated with a NaN pitch, the third a tilt fault), the
+/// observer samples of the first and the third, one truth sample between the first two.
+fn states() -> Vec<StateSample> {
+    (0..3u64)
+        .map(|k| {
+            let x = k as f64;
+            let fault = k == 2;
+            StateSample {
+                seq: 100 + k,
+                t_ns: 5_000_000_000 + k * 1_000_000,
+                mode: if fault { Mode::Fault } else { Mode::Running }.code(),
+                cause: if fault { Cause::Tilt } else { Cause::Armed }.code(),
+                saturated: u8::from(k == 1),
+                reserved: [0; 5],
+                t_ref: 0.001 * x + 0.1,
+                x_world: 0.123456789 + x,
+                y_world: -1.0 / 3.0,
+                delta: 0.5,
+                v: 0.2,
+                theta: if k == 1 { f64::NAN } else { 0.0125 },
+                theta_dot: -0.1,
+                omega: 1e-300,
+                x_ref: 0.7,
+                y_ref: -0.05,
+                delta_ref: 0.51,
+                v_ref: 0.2,
+                omega_ref: 0.1,
+                x_e: 0.1,
+                y_e: -0.05,
+                delta_e: 0.01,
+                v_c: 0.21,
+                omega_c: 0.11,
+                vc_dot: 1.5e-3,
+                omega_c_dot: -2.5,
+                sigma: 0.003,
+                s: -0.004,
+                c_theta: 0.2,
+                c_delta: 0.1,
+                tau_right: 0.3,
+                tau_left: f64::INFINITY,
+                wake_latency_ns: 12_345,
+                compute_ns: 6_789,
+                sense_to_act_ns: if k == 0 { NO_SENSOR_FRAME } else { 40_000 },
+                missed_periods: k as u32,
+            }
+        })
+        .collect()
+}
+
+fn observers() -> Vec<ObserverSample> {
+    vec![
+        ObserverSample {
+            seq: 100,
+            t_ns: 5_000_000_000,
+            d_hat: [0.1, -0.2, 0.3],
+            d_dot_hat: [1.0, 2.0, f64::NAN],
+        },
+        ObserverSample {
+            seq: 102,
+            t_ns: 5_002_000_000,
+            d_hat: [0.11, -0.21, 0.31],
+            d_dot_hat: [1.1, 2.1, 3.1],
+        },
+    ]
+}
+
+fn truth() -> TruthSample {
+    TruthSample {
+        seq: 7,
+        t_ns: 5_000_500_000,
+        t_sim: 1.5,
+        x: 0.1,
+        v: 0.2,
+        theta: 0.01,
+        theta_dot: 0.02,
+        delta: 0.3,
+        omega: 0.4,
+        x_world: 0.5,
+        y_world: 0.6,
+        d: [0.15, -0.25, 0.35],
+        tau_right: 0.7,
+        tau_left: 0.8,
+    }
+}
+
+fn loop_stats() -> LoopStatsSample {
+    let mut histogram = [0; HISTOGRAM_BUCKETS];
+    histogram[histogram_bucket(7_000)] = 990;
+    histogram[histogram_bucket(30_000)] = 9;
+    histogram[histogram_bucket(1_500_000)] = 1;
+    let latency = LatencySummary {
+        count: 1000,
+        min_ns: 6_500,
+        mean_ns: 8_000,
+        max_ns: 1_500_000,
+        histogram,
+    };
+    LoopStatsSample {
+        seq: 3,
+        t_ns: 6_000_000_000,
+        period_ns: 1_000_000,
+        cycles: 1000,
+        overruns: 2,
+        wakeup: latency,
+        compute: latency,
+        sense_to_act: LatencySummary::default(),
+        frames_in: 10,
+        frames_out: 11,
+        bus_errors: 1,
+        drops: 2,
+        enobufs: 3,
+        decode_errors: 4,
+        stale_events: 5,
+    }
+}
+
+fn event() -> EventSample {
+    EventSample {
+        seq: 1,
+        t_ns: 5_002_000_000,
+        from: Mode::Running.code(),
+        to: Mode::Fault.code(),
+        cause: Cause::Tilt.code(),
+        reserved: [0; 5],
+        detail: Text::new("pitch 0.61 rad beyond 0.6 \"quoted\""),
+    }
+}
+
+fn line<T: Recorded>(sample: &T) -> String {
+    serde_json::to_string(&sample.record()).expect("a record serialises") + "\n"
+}
+
+#[test]
+fn json_messages_are_byte_identical() {
+    let mut out = String::new();
+    for s in &states() {
+        out += &line(s);
+    }
+    for o in &observers() {
+        out += &line(o);
+    }
+    out += &line(&truth());
+    out += &line(&loop_stats());
+    out += &line(&event());
+    assert_eq!(out, MESSAGES);
+}
+
+#[test]
+fn json_messages_read_back_to_the_same_bytes() {
+    let mut lines = MESSAGES.lines();
+    for s in &states() {
+        let back: StateRecord = serde_json::from_str(lines.next().expect("a line")).expect("de");
+        assert_eq!(line(s), serde_json::to_string(&back).expect("ser") + "\n");
+    }
+}
+
+#[test]
+fn csv_header_and_rows_are_byte_identical() {
+    // The join `balanced-log` makes: each state with the observer sample of its period (else the
+    // newest before it) and the newest truth sample not later than it.
+    let (states, observers, truth) = (states(), observers(), truth());
+    let mut writer = csv::Writer::from_writer(Vec::new());
+    let t0 = states[0].t_ns;
+    for s in &states {
+        let observer = observers
+            .iter()
+            .rev()
+            .find(|o| o.seq <= s.seq)
+            .map(ObserverRecord::from);
+        let truth = (truth.t_ns <= s.t_ns).then(|| TruthRecord::from(&truth));
+        let row = CsvRow::join(t0, StateRecord::from(s), observer.as_ref(), truth.as_ref());
+        writer.serialize(&row).expect("a row serialises");
+    }
+    let bytes = writer.into_inner().expect("flush");
+    assert_eq!(String::from_utf8(bytes).expect("utf-8"), CSV);
+}
+
+/// The JSON schemas MCAP stores beside the messages (schemaEncoding "jsonschema"), one a line.
+const SCHEMAS: &str = include_str!("golden/schemas.jsonl");
+
+#[test]
+fn json_schemas_are_pinned() {
+    let schemas = [
+        records::schema_bytes::<StateRecord>(),
+        records::schema_bytes::<ObserverRecord>(),
+        records::schema_bytes::<records::LoopStatsRecord>(),
+        records::schema_bytes::<records::EventRecord>(),
+        records::schema_bytes::<TruthRecord>(),
+    ];
+    let mut out = String::new();
+    for bytes in schemas {
+        out += std::str::from_utf8(&bytes).expect("utf-8");
+        out += "\n";
+    }
+    if std::env::var_os("RECORDS_WRITE_GOLDEN").is_some() {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/golden/schemas.jsonl");
+        std::fs::write(path, &out).expect("write the golden schemas");
+        return;
+    }
+    assert_eq!(out, SCHEMAS);
+}
