@@ -12,6 +12,7 @@ use drivers::{
 };
 use ipc_types::{Cause, EventSample, Mode, ObserverSample, StateSample};
 
+use crate::ipc::{measured_state, record_control};
 use crate::loop_stats::LoopStats;
 use crate::odometry::{Odometry, WheelReading};
 use crate::rt::{Clock, Tick};
@@ -383,18 +384,7 @@ impl<B: CanBus> ControlLoop<B> {
             self.stats.counters.stale_sensor_events += 1;
         }
 
-        let mut sample = StateSample {
-            seq: self.seq,
-            t_ns: now,
-            x_world: m.pose.x,
-            y_world: m.pose.y,
-            delta: m.pose.delta,
-            v: m.v,
-            theta: m.theta,
-            theta_dot: m.theta_dot,
-            omega: m.omega,
-            ..Default::default()
-        };
+        let mut sample = measured_state(self.seq, now, &m);
         let mut observer = ObserverSample {
             seq: self.seq,
             t_ns: now,
@@ -406,28 +396,7 @@ impl<B: CanBus> ControlLoop<B> {
             let out = self.controller.step(&m, &r);
             if out.is_finite() {
                 self.send_torques(out.wheels.right, out.wheels.left);
-                sample.t_ref = self.reference.time();
-                sample.x_ref = r.pose.x;
-                sample.y_ref = r.pose.y;
-                sample.delta_ref = r.pose.delta;
-                sample.v_ref = r.v;
-                sample.omega_ref = r.omega;
-                sample.x_e = out.error.x_e;
-                sample.y_e = out.error.y_e;
-                sample.delta_e = out.error.delta_e;
-                sample.v_c = out.command.v_c;
-                sample.omega_c = out.command.omega_c;
-                sample.vc_dot = out.vc_dot;
-                sample.omega_c_dot = out.command.omega_c_dot;
-                sample.sigma = out.sigma;
-                sample.s = out.s;
-                sample.c_theta = out.applied.c_theta;
-                sample.c_delta = out.applied.c_delta;
-                sample.tau_right = out.wheels.right;
-                sample.tau_left = out.wheels.left;
-                sample.saturated = out.wheels.saturated as u8;
-                observer.d_hat = out.estimate.d_hat;
-                observer.d_dot_hat = out.estimate.d_dot_hat;
+                record_control(&mut sample, &mut observer, self.reference.time(), &r, &out);
                 self.reference.advance(self.h);
             } else {
                 decision = self.safety.non_finite_output(now);

@@ -12,6 +12,8 @@ use ipc_types::{
     LoopStatsSample, Mode, ObserverSample, ServiceNames, StateSample, Text, Topic,
 };
 
+use control::{ControlOutput, Measurement, RefSample};
+
 use crate::config::ReferenceConfig;
 use crate::control_loop::{CycleOutcome, Input, Sink};
 use crate::loop_stats::{DurationStats, LoopStats};
@@ -303,6 +305,58 @@ pub fn decide(
             )
         }
     }
+}
+
+/// The state sample of a period from what was measured: the one place where the loop's
+/// [`Measurement`] becomes [`StateSample`] fields. Reference, controller and timing fields stay
+/// zero until [`record_control`] and the loop's timing fill them.
+pub fn measured_state(seq: u64, t_ns: u64, m: &Measurement) -> StateSample {
+    StateSample {
+        seq,
+        t_ns,
+        x_world: m.pose.x,
+        y_world: m.pose.y,
+        delta: m.pose.delta,
+        v: m.v,
+        theta: m.theta,
+        theta_dot: m.theta_dot,
+        omega: m.omega,
+        ..Default::default()
+    }
+}
+
+/// Writes a period's reference (`r`, `t_ref` s after it started) and the controller's output
+/// into the state and observer samples: the one place where [`ControlOutput`] becomes payload
+/// fields. Plain stores, nothing allocated: it runs in the control cycle.
+pub fn record_control(
+    sample: &mut StateSample,
+    observer: &mut ObserverSample,
+    t_ref: f64,
+    r: &RefSample,
+    out: &ControlOutput,
+) {
+    sample.t_ref = t_ref;
+    sample.x_ref = r.pose.x;
+    sample.y_ref = r.pose.y;
+    sample.delta_ref = r.pose.delta;
+    sample.v_ref = r.v;
+    sample.omega_ref = r.omega;
+    sample.x_e = out.error.x_e;
+    sample.y_e = out.error.y_e;
+    sample.delta_e = out.error.delta_e;
+    sample.v_c = out.command.v_c;
+    sample.omega_c = out.command.omega_c;
+    sample.vc_dot = out.vc_dot;
+    sample.omega_c_dot = out.command.omega_c_dot;
+    sample.sigma = out.sigma;
+    sample.s = out.s;
+    sample.c_theta = out.applied.c_theta;
+    sample.c_delta = out.applied.c_delta;
+    sample.tau_right = out.wheels.right;
+    sample.tau_left = out.wheels.left;
+    sample.saturated = out.wheels.saturated as u8;
+    observer.d_hat = out.estimate.d_hat;
+    observer.d_dot_hat = out.estimate.d_dot_hat;
 }
 
 #[cfg(test)]
