@@ -13,7 +13,7 @@ use crate::{FiguresError, TraceRow};
 /// Renders the figures of a run into `dir`, which must exist, and returns the written paths in
 /// the order of the table in the module docs. `title` (e.g. the case name) heads every figure.
 ///
-/// Series longer than [`MAX_POINTS`] are decimated keeping each bucket's minimum and maximum,
+/// Series longer than [`MAX_POINTS`](crate::MAX_POINTS) are decimated keeping each bucket's minimum and maximum,
 /// so chattering keeps its envelope. Non-finite samples are skipped.
 pub fn write_figures(
     rows: &[TraceRow],

@@ -6,7 +6,8 @@ use serde::Serialize;
 use crate::{ObserverRecord, StateRecord, TruthRecord};
 
 /// The CSV columns: a state sample joined with the observer sample of the same control period
-/// and the newest ground-truth sample taken no later than it. Empty cells where there is nothing to join.
+/// and the newest ground-truth sample taken no later than it. Empty cells where there is
+/// nothing to join.
 #[derive(Debug, Serialize)]
 pub struct CsvRow {
     /// Seconds since the first recorded state sample.
@@ -17,6 +18,7 @@ pub struct CsvRow {
     pub mode_name: String,
     pub cause: u8,
     pub cause_name: String,
+    /// 1 when a wheel torque hit its limit this period, else 0.
     pub saturated: u8,
     pub t_ref: f64,
     pub x_world: f64,
