@@ -9,7 +9,6 @@ pub mod command;
 pub mod live;
 pub mod readback;
 pub mod recorder;
-pub mod records;
 pub mod tap;
 
 use std::net::SocketAddr;
@@ -56,7 +55,7 @@ pub enum MonitorError {
         detail: String,
     },
     #[error(transparent)]
-    Figures(#[from] plant_sim::figures::FiguresError),
+    Figures(#[from] figures::FiguresError),
 }
 
 impl MonitorError {

@@ -15,8 +15,8 @@ use sim::{
 };
 use thiserror::Error;
 
-use crate::figures::FiguresError;
 use crate::offline::Case;
+use figures::FiguresError;
 
 mod output;
 

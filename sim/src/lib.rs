@@ -9,10 +9,9 @@ pub mod disturbance;
 pub mod metrics;
 pub mod offline;
 pub mod sensors;
-pub mod trace;
 
 pub use disturbance::Disturbance;
 pub use metrics::Metrics;
 pub use offline::{run_to_end, simulate, OfflineSim, MAX_PLANT_STEP_S};
+pub use records::TraceRow;
 pub use sensors::{SensorError, SensorNoise, Sensors, MAX_LATENCY_PERIODS};
-pub use trace::TraceRow;

@@ -2,7 +2,7 @@
 
 use serde::Serialize;
 
-use crate::trace::TraceRow;
+use records::TraceRow;
 
 /// Summary of a run; the contents of `metrics.json`.
 #[derive(Debug, Clone, PartialEq, Serialize)]

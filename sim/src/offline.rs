@@ -10,7 +10,7 @@ use control::{ControlConfig, Controller, Measurement, Model, PlantState, Referen
 use crate::disturbance::Disturbance;
 use crate::metrics::Metrics;
 use crate::sensors::Sensors;
-use crate::trace::TraceRow;
+use records::TraceRow;
 
 /// Largest plant integration step, s: a quarter of the 1 kHz period.
 pub const MAX_PLANT_STEP_S: f64 = 2.5e-4;

@@ -11,8 +11,8 @@ use serde::Serialize;
 use sim::{Metrics, TraceRow};
 
 use super::{plotted, CellResult, Condition, Study, StudyError, NOMINAL};
-use crate::figures::{self, Bar, BarSeries};
 use crate::offline::Case;
+use figures::{self, Bar, BarSeries};
 
 /// One line of study.csv.
 #[derive(Debug, Serialize)]
