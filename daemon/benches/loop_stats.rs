@@ -3,7 +3,8 @@
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use daemon::loop_stats::{stats_handoff, LoopStats};
-use daemon::rt::{Clock, MonotonicClock, Tick};
+use os::clock::{Clock, MonotonicClock};
+use os::timer::Tick;
 use std::hint::black_box;
 
 fn bench(c: &mut Criterion) {

@@ -149,7 +149,7 @@ pub fn run(cfg: DaemonConfig, bus_override: Option<BusSpec>) -> Result<()> {
         let timer = match PeriodicTimer::new(period_ns, MonotonicClock) {
             Ok(timer) => timer,
             Err(e) => {
-                let _ = start_tx.send(RtStart::Refused(e));
+                let _ = start_tx.send(RtStart::Refused(e.into()));
                 return;
             }
         };

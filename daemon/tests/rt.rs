@@ -1,15 +1,17 @@
-//! The real-time toolkit: timer arithmetic on an injected clock, real absolute-deadline
-//! wake-ups, SCHED_FIFO / affinity / mlockall with and without privileges, and no allocation in
-//! the per-cycle calls.
+//! The daemon's real-time thread set-up: SCHED_FIFO / affinity / mlockall with and without
+//! privileges, and no allocation in the per-cycle calls (timer, statistics, their hand-off).
+//! The timer's arithmetic and the calls themselves are tested in the `os` crate.
 
 use std::os::unix::process::CommandExt;
 use std::process::Command;
 
 use daemon::loop_stats::{stats_handoff, LoopStats};
 use daemon::rt::{
-    current_affinity, current_fifo_priority, make_current_thread_realtime, spawn_realtime, Clock,
-    FakeClock, MonotonicClock, Outcome, PeriodicTimer, RtError, RtPart, RtSettings,
+    make_current_thread_realtime, spawn_realtime, Outcome, RtError, RtPart, RtSettings,
 };
+use os::clock::{FakeClock, MonotonicClock};
+use os::thread::{current_affinity, current_fifo_priority};
+use os::timer::PeriodicTimer;
 
 // ---- counting allocator ---------------------------------------------------------------------
 
@@ -21,128 +23,6 @@ fn allocations_during(f: impl FnOnce()) -> usize {
 }
 
 const MS: u64 = 1_000_000;
-
-// ---- timer on an injected clock -------------------------------------------------------------
-
-#[test]
-fn on_time_ticks_follow_the_grid_and_report_latency() {
-    let clock = FakeClock::new(5 * MS);
-    clock.set_wake_latency(30_000);
-    let mut timer = PeriodicTimer::new(2 * MS, &clock).unwrap();
-    assert_eq!(timer.next_deadline_ns(), 7 * MS);
-    for k in 0..10u64 {
-        let tick = timer.wait_next();
-        assert_eq!(tick.seq, k);
-        assert_eq!(tick.deadline_ns, 7 * MS + k * 2 * MS);
-        assert_eq!(tick.woke_ns, tick.deadline_ns + 30_000);
-        assert_eq!(tick.latency_ns, 30_000);
-        assert_eq!(tick.missed, 0);
-        clock.advance(500_000); // compute time, well inside the period
-    }
-    assert_eq!(clock.sleeps(), 10);
-    assert_eq!(timer.missed_total(), 0);
-}
-
-#[test]
-fn a_tick_late_by_less_than_a_period_runs_at_once_without_skipping() {
-    let clock = FakeClock::new(0);
-    let mut timer = PeriodicTimer::starting_at(MS, MS, &clock).unwrap();
-    assert_eq!(timer.wait_next().deadline_ns, MS);
-    // The cycle overran into the next period by 0.6 ms.
-    clock.set(2 * MS + 600_000);
-    let sleeps = clock.sleeps();
-    let tick = timer.wait_next();
-    assert_eq!(clock.sleeps(), sleeps, "a late tick must not sleep");
-    assert_eq!((tick.seq, tick.deadline_ns, tick.missed), (1, 2 * MS, 0));
-    assert_eq!(tick.latency_ns, 600_000);
-    // The next deadline is in the future again: it is slept for, not run back-to-back.
-    let tick = timer.wait_next();
-    assert_eq!(clock.sleeps(), sleeps + 1);
-    assert_eq!((tick.seq, tick.deadline_ns, tick.missed), (2, 3 * MS, 0));
-}
-
-#[test]
-fn a_stall_skips_to_the_next_future_deadline_and_counts_the_missed_periods() {
-    let clock = FakeClock::new(0);
-    let mut timer = PeriodicTimer::starting_at(MS, MS, &clock).unwrap();
-    assert_eq!(timer.wait_next().deadline_ns, MS);
-    // A 10.3 ms stall: deadlines 2..=11 ms have all passed.
-    clock.set(11 * MS + 300_000);
-    let tick = timer.wait_next();
-    assert_eq!(tick.missed, 10);
-    assert_eq!(tick.deadline_ns, 12 * MS);
-    assert_eq!(tick.seq, 11);
-    assert_eq!(tick.woke_ns, 12 * MS);
-    assert_eq!(timer.missed_total(), 10);
-    // And no burst afterwards: every later tick sleeps once and serves the next grid point.
-    for k in 1..=5 {
-        let before = clock.sleeps();
-        let tick = timer.wait_next();
-        assert_eq!(clock.sleeps(), before + 1);
-        assert_eq!((tick.deadline_ns, tick.missed), ((12 + k) * MS, 0));
-    }
-}
-
-#[test]
-fn late_by_exactly_one_period_skips_rather_than_running_two_cycles_back_to_back() {
-    let clock = FakeClock::new(0);
-    let mut timer = PeriodicTimer::starting_at(MS, MS, &clock).unwrap();
-    timer.wait_next();
-    clock.set(3 * MS); // the 2 ms deadline is exactly one period late, 3 ms is due now
-    let tick = timer.wait_next();
-    assert_eq!((tick.deadline_ns, tick.missed, tick.seq), (4 * MS, 2, 3));
-}
-
-#[test]
-fn deadlines_never_drift_whatever_the_wake_latency() {
-    let clock = FakeClock::new(0);
-    let mut timer = PeriodicTimer::starting_at(1_000_003, 10, &clock).unwrap();
-    let mut expected_seq = 0;
-    for k in 0..1000u64 {
-        // Latency and compute time that vary, sometimes beyond a period.
-        clock.set_wake_latency((k * 7919) % 300_000);
-        let tick = timer.wait_next();
-        assert_eq!(tick.seq, expected_seq + tick.missed);
-        assert_eq!(tick.deadline_ns, 10 + tick.seq * 1_000_003);
-        assert!(tick.woke_ns >= tick.deadline_ns);
-        expected_seq = tick.seq + 1;
-        clock.advance((k * 104_729) % 2_500_000);
-    }
-    assert!(
-        timer.missed_total() > 0,
-        "the schedule above includes overruns"
-    );
-}
-
-#[test]
-fn a_zero_period_is_refused() {
-    assert_eq!(
-        PeriodicTimer::new(0, FakeClock::new(0)).err(),
-        Some(RtError::InvalidPeriod)
-    );
-}
-
-// ---- timer on the real clock ----------------------------------------------------------------
-
-#[test]
-fn real_wake_ups_come_in_order_on_the_period_grid() {
-    let mut timer = PeriodicTimer::new(MS, MonotonicClock).unwrap();
-    let first = timer.next_deadline_ns();
-    let mut prev: Option<daemon::rt::Tick> = None;
-    for _ in 0..20 {
-        let tick = timer.wait_next();
-        // An absolute sleep never returns early, and the clock is monotonic.
-        assert!(tick.woke_ns >= tick.deadline_ns);
-        assert!(MonotonicClock.now() >= tick.woke_ns);
-        assert_eq!(tick.deadline_ns, first + tick.seq * MS);
-        if let Some(p) = prev {
-            // Spaced by exactly one period, or by whole periods across a stall.
-            assert_eq!(tick.deadline_ns - p.deadline_ns, (tick.missed + 1) * MS);
-            assert!(tick.woke_ns > p.woke_ns);
-        }
-        prev = Some(tick);
-    }
-}
 
 // ---- no allocation in the cycle -------------------------------------------------------------
 
@@ -443,61 +323,4 @@ fn child_unprivileged() {
     assert!(err.to_string().contains("SCHED_FIFO"), "{err}");
     assert_eq!(current_fifo_priority(), None);
     println!("{CHILD_PASSED}");
-}
-
-// ---- PM QoS and the control CPU -------------------------------------------------------------
-
-#[test]
-fn a_pm_qos_request_writes_the_bound_and_names_a_missing_device() {
-    use daemon::rt::PmQosRequest;
-    let path = std::env::temp_dir().join(format!("pm-qos-{}", std::process::id()));
-    std::fs::write(&path, b"").unwrap();
-    let request = PmQosRequest::hold(&path, 7).expect("a writable file");
-    assert_eq!(request.latency_us, 7);
-    // The device reads a native-endian u32.
-    assert_eq!(std::fs::read(&path).unwrap(), 7u32.to_ne_bytes());
-    drop(request);
-    std::fs::remove_file(&path).unwrap();
-    let missing = std::path::Path::new("/nonexistent/cpu_dma_latency");
-    let err = PmQosRequest::hold(missing, 0).unwrap_err();
-    assert!(
-        matches!(
-            err,
-            RtError::Os {
-                part: RtPart::PmQos,
-                ..
-            }
-        ),
-        "{err:?}"
-    );
-    assert!(
-        err.to_string().contains("/nonexistent/cpu_dma_latency"),
-        "{err}"
-    );
-}
-
-#[test]
-fn leaving_the_control_cpu_moves_this_thread_and_its_children_off_it() {
-    use daemon::rt::leave_cpu;
-    std::thread::spawn(|| {
-        let allowed = current_affinity().unwrap();
-        let cpu = *allowed.last().unwrap();
-        match leave_cpu(cpu).unwrap() {
-            // One CPU only: nothing to move to, and nothing is changed.
-            None => assert_eq!(allowed.len(), 1),
-            Some(others) => {
-                assert!(!others.contains(&cpu));
-                assert_eq!(current_affinity().unwrap(), others);
-                let child = std::thread::spawn(|| current_affinity().unwrap())
-                    .join()
-                    .unwrap();
-                assert_eq!(
-                    child, others,
-                    "a thread spawned afterwards inherits the mask"
-                );
-            }
-        }
-    })
-    .join()
-    .unwrap();
 }

@@ -9,16 +9,7 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use drivers::{CanBus, CanFrame, CanId, ShmBus, ShmBusConfig};
-
-fn monotonic_ns() -> u64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: valid out pointer.
-    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
-    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
-}
+use os::clock::monotonic_ns;
 
 fn main() {
     // `cargo bench` passes `--bench`; this binary has nothing to filter.
@@ -43,12 +34,8 @@ fn main() {
     // time-sliced on one core would measure the scheduler, not the bus.
     let ncpu = std::thread::available_parallelism().map_or(1, |n| n.get());
     if ncpu > 1 {
-        // SAFETY: cpu_set_t is plain data, manipulated with libc's macros.
-        unsafe {
-            let mut set: libc::cpu_set_t = std::mem::zeroed();
-            libc::CPU_SET(ncpu - 1, &mut set);
-            libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set);
-        }
+        // Best effort: the numbers are then only less clean.
+        let _ = os::thread::pin_current_thread(ncpu - 1);
     }
     let mut line = String::new();
     BufReader::new(child.stdout.take().expect("stdout"))

@@ -5,16 +5,7 @@ use std::time::Duration;
 
 use drivers::socketcan_bus::RxFilter;
 use drivers::{CanBus, CanFrame, CanId, SocketCanBus};
-
-fn monotonic_ns() -> u64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: valid out pointer.
-    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
-    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
-}
+use os::clock::monotonic_ns;
 
 fn main() {
     let id = CanId::Standard(0x7F0);

@@ -70,26 +70,6 @@ fn parse_frame(s: &str) -> Option<CanFrame> {
     CanFrame::new_data(id, &buf[..data.len() / 2]).ok()
 }
 
-/// Pins the calling thread to one CPU (best effort: measurements only).
-fn pin_to_cpu(cpu: usize) {
-    // SAFETY: cpu_set_t is plain data, manipulated with libc's macros.
-    unsafe {
-        let mut set: libc::cpu_set_t = std::mem::zeroed();
-        libc::CPU_SET(cpu, &mut set);
-        libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set);
-    }
-}
-
-fn monotonic_ns() -> u64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: valid out pointer.
-    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
-    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
-}
-
 /// What to do, checked in full before the bus is opened.
 enum Task {
     Dump,
@@ -185,10 +165,11 @@ fn run(args: &[String]) -> Result<(), String> {
             }
             let id = CanId::Standard(0x7F0);
             if let Some(cpu) = env_usize("BALANCED_BUS_CPU") {
-                pin_to_cpu(cpu);
+                // Best effort: a measurement on another CPU is still one.
+                let _ = os::thread::pin_current_thread(cpu);
             }
             for _ in 0..count {
-                let f = CanFrame::new_data(id, &monotonic_ns().to_le_bytes())
+                let f = CanFrame::new_data(id, &os::clock::monotonic_ns().to_le_bytes())
                     .map_err(|e| e.to_string())?;
                 b.send(&f).map_err(|e| e.to_string())?;
                 // Pace like a control loop (sleeping, not spinning) so the receiver measures
