@@ -9,6 +9,8 @@ use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
 use iceoryx2::service::port_factory::PortFactory as _;
 use ipc_types::services::{open_topic, Svc, SUBSCRIBER_BUFFER};
 use ipc_types::{IpcError, ServiceNames};
+/// CLOCK_MONOTONIC now, ns: the clock every payload's `t_ns` is taken on.
+pub use os::clock::monotonic_ns;
 
 use crate::records::Recorded;
 use crate::MonitorError;
@@ -123,15 +125,4 @@ impl<T: Recorded> Slot<T> {
 /// A node for a client process (`balanced-monitor-<pid>`, …).
 pub fn client_node(kind: &str) -> Result<Node<Svc>, IpcError> {
     ipc_types::services::node(&format!("{kind}-{}", std::process::id()))
-}
-
-/// CLOCK_MONOTONIC now, ns: the clock every payload's `t_ns` is taken on.
-pub fn monotonic_ns() -> u64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: `ts` is a valid, writable timespec; CLOCK_MONOTONIC always exists on Linux.
-    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
-    (ts.tv_sec as u64).saturating_mul(1_000_000_000) + ts.tv_nsec as u64
 }

@@ -23,8 +23,8 @@ pub fn monotonic_ns() -> u64 {
 /// A signal does not end the sleep early: an absolute deadline makes resuming exact.
 pub fn sleep_until_ns(deadline_ns: u64) {
     let ts = TimeSpec::new(
-        (deadline_ns / 1_000_000_000) as nix::libc::time_t,
-        (deadline_ns % 1_000_000_000) as nix::libc::c_long,
+        (deadline_ns / 1_000_000_000) as libc::time_t,
+        (deadline_ns % 1_000_000_000) as libc::c_long,
     );
     while let Err(nix::errno::Errno::EINTR) = clock_nanosleep(
         ClockId::CLOCK_MONOTONIC,

@@ -19,6 +19,8 @@ use drivers::{
 };
 use ipc_types::services::{create_topic, node};
 use ipc_types::{ServiceNames, TruthSample};
+// CLOCK_MONOTONIC: the clock the daemon stamps its samples with.
+use os::clock::monotonic_ns;
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 use rand_distr::{Distribution, Normal};
@@ -407,17 +409,6 @@ pub fn run_with_faults(
     }
     tracing::info!(steps = step, fallen = robot.fallen, "balanced-sim stopped");
     Ok(())
-}
-
-/// CLOCK_MONOTONIC, ns: the same clock the daemon stamps its samples with.
-fn monotonic_ns() -> u64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: clock_gettime writes into the timespec we own.
-    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
-    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
 }
 
 #[cfg(test)]

@@ -3,7 +3,7 @@
 //! they publish over iceoryx2.
 
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, ExitStatus, Stdio};
+use std::process::{Child, Command, ExitStatus};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
@@ -89,11 +89,9 @@ pub struct Proc {
 
 impl Proc {
     pub fn spawn(name: &'static str, exe: &Path, args: &[&str], log: PathBuf) -> Self {
-        let child = Command::new(exe)
-            .args(args)
+        let child = os::child::logged_command(exe, args, &log)
+            .unwrap_or_else(|e| panic!("{}: {e}", log.display()))
             .env("RUST_LOG", "info")
-            .stdout(Stdio::null())
-            .stderr(std::fs::File::create(&log).unwrap())
             .spawn()
             .unwrap_or_else(|e| panic!("starting {}: {e}", exe.display()));
         Self { name, child, log }
@@ -103,32 +101,26 @@ impl Proc {
         std::fs::read_to_string(&self.log).unwrap_or_default()
     }
 
+    /// Sends `signal` (`libc::SIGTERM`, …); a child that has gone already is no error.
     pub fn signal(&self, signal: i32) {
-        // SAFETY: signalling our own child.
-        unsafe {
-            libc::kill(self.child.id() as i32, signal);
-        }
+        let _ = os::child::signal(&self.child, signal);
     }
 
     /// Waits for exit; kills the process after `timeout` and returns `None`.
     pub fn wait(&mut self, timeout: Duration) -> Option<ExitStatus> {
-        let deadline = Instant::now() + timeout;
-        while Instant::now() < deadline {
-            if let Ok(Some(status)) = self.child.try_wait() {
-                return Some(status);
+        match os::child::wait_timeout(&mut self.child, timeout) {
+            Ok(Some(status)) => Some(status),
+            _ => {
+                os::child::kill_and_reap(&mut self.child);
+                None
             }
-            std::thread::sleep(Duration::from_millis(10));
         }
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-        None
     }
 }
 
 impl Drop for Proc {
     fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
+        os::child::kill_and_reap(&mut self.child);
     }
 }
 
@@ -423,15 +415,7 @@ impl System {
 }
 
 /// CLOCK_MONOTONIC, ns: the clock the daemon and the simulator stamp their samples with.
-pub fn monotonic_ns() -> u64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: clock_gettime writes into the timespec we own.
-    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
-    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
-}
+pub use os::clock::monotonic_ns;
 
 /// Starts `balanced-sim run` with the config `dir/sim.toml` written by [`System::start`] (or
 /// [`System::start_with_sim_args`]), `extra` arguments appended, its log in `dir/log`.
