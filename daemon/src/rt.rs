@@ -56,7 +56,6 @@ pub enum RtPart {
     Scheduling,
     Affinity,
     MemoryLock,
-    PmQos,
 }
 
 impl fmt::Display for RtPart {
@@ -65,7 +64,6 @@ impl fmt::Display for RtPart {
             RtPart::Scheduling => "SCHED_FIFO scheduling",
             RtPart::Affinity => "CPU affinity",
             RtPart::MemoryLock => "memory locking (mlockall)",
-            RtPart::PmQos => "the CPU idle-latency request (/dev/cpu_dma_latency)",
         })
     }
 }
@@ -118,6 +116,7 @@ impl RtReport {
     }
 }
 
+/// Why the real-time thread cannot be set up as asked.
 #[derive(Debug, Error, PartialEq, Eq)]
 pub enum RtError {
     #[error("real-time priority {0} is outside 1..=99")]
