@@ -30,7 +30,7 @@ pub type StatsWriter = SnapshotWriter<LoopStats, { LoopStats::WORDS }>;
 pub enum ControlThreadError {
     /// `rt.cpu_dma_latency_us` could not be held and `rt.require_rt` demands it.
     #[error("rt.cpu_dma_latency_us (rt.require_rt = true): {0}")]
-    PmQos(RtError),
+    PmQos(os::pm_qos::PmQosError),
     /// The thread could not be created.
     #[error("spawning the real-time thread")]
     Spawn(#[source] std::io::Error),
@@ -113,7 +113,7 @@ impl ControlThread {
             let timer = match PeriodicTimer::new(period_ns, MonotonicClock) {
                 Ok(timer) => timer,
                 Err(e) => {
-                    let _ = start_tx.send(RtStart::Refused(e));
+                    let _ = start_tx.send(RtStart::Refused(e.into()));
                     return;
                 }
             };
