@@ -24,12 +24,12 @@ forbid() {
 # The pure core: no files, no formats, no randomness, no IPC.
 forbid control settings sim records figures os drivers ipc-types iceoryx2 toml csv rand rand_chacha rand_distr
 # The daemon links neither the simulator, nor the baselines, nor plotting or logging formats.
-forbid daemon sim plant-sim records figures monitor rand rand_chacha rand_distr plotters csv serde_json mcap
+forbid daemon sim plant-sim records figures monitor demo rand rand_chacha rand_distr plotters serde_json mcap schemars
 # Clients draw and record without the simulator or the controller.
 forbid monitor plant-sim sim control settings
-# Drawing knows records, not the simulator.
-forbid figures sim plant-sim control iceoryx2
-forbid records sim plant-sim control figures
+# Drawing and the record shapes know the payloads, not the simulator or the controller.
+forbid figures sim plant-sim control monitor
+forbid records sim plant-sim control figures monitor
 
 python3 deploy/check-workspace.py || fail=1
 

@@ -31,6 +31,9 @@ cargo fmt --all -- --check
 echo "== cargo clippy"
 cargo clippy --workspace --all-targets --release --locked -- -D warnings
 
+echo "== architecture (crate graph, workspace manifests, file sizes, cargo doc)"
+bash deploy/check-architecture.sh
+
 echo "== cargo test"
 cargo test --workspace --release --locked
 

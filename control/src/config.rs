@@ -55,7 +55,7 @@ pub struct Gains {
     pub lambda1: f64,
     /// λ2 of (30).
     pub lambda2: f64,
-    /// λ3 of (31); must exceed λ3_crit = −g11/g21 (DESIGN §4).
+    /// λ3 of (31); must exceed λ3_crit = −g11/g21 (docs/control.md, "Gain check").
     pub lambda3: f64,
     /// β1, β2 of (17).
     pub beta1: f64,

@@ -1,4 +1,4 @@
-//! The gain check of DESIGN §4: stability of the pitch zero dynamics on σ = 0 and of the
+//! The gain check (docs/control.md, "Gain check"): stability of the pitch zero dynamics on σ = 0 and of the
 //! observer error dynamics, computed from the model and the gains.
 
 use nalgebra::Complex;

@@ -1,5 +1,5 @@
 //! The nonlinear model (1)–(5) of the self-balancing robot, with the paper's misprints corrected
-//! (DESIGN §3). θ > 0 is a forward lean; a positive wheel torque drives the robot forward.
+//! (docs/control.md, "Model (1)–(5)"). θ > 0 is a forward lean; a positive wheel torque drives the robot forward.
 
 use crate::params::RobotParams;
 

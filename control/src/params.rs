@@ -1,4 +1,4 @@
-//! Physical parameters of the robot (DESIGN §3) and their validation.
+//! Physical parameters of the robot (docs/control.md, "Parameters") and their validation.
 
 use serde::{Deserialize, Serialize};
 

@@ -106,7 +106,7 @@ pub struct WheelTorques {
 }
 
 impl WheelTorques {
-    /// The decoupling of DESIGN §3: τ_right = Cθ + Cδ, τ_left = Cθ − Cδ, each within ±limit.
+    /// The decoupling (docs/control.md, "Model (1)–(5)"): τ_right = Cθ + Cδ, τ_left = Cθ − Cδ, each within ±limit.
     pub fn split(c_theta: f64, c_delta: f64, limit: f64) -> Self {
         let right = c_theta + c_delta;
         let left = c_theta - c_delta;

@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use control::gaincheck::{self, GainReport};
 use control::{ControlConfig, Model, Profile};
 use drivers::{NodeMap, WheelDrive};
-use settings::{ConfigError, ConfigFile};
+use settings::{ConfigError, ConfigFile, DaemonSections};
 use thiserror::Error;
 
 pub mod bounds;
@@ -26,12 +26,8 @@ use checks::{node_map, profile, validate_fields, wheel, within};
 #[derive(Debug, Clone)]
 pub struct DaemonConfig {
     pub control: ControlConfig,
-    pub rt: RtConfig,
-    pub bus: BusConfig,
-    pub drives: DrivesConfig,
-    pub safety: SafetyConfig,
-    pub reference: ReferenceConfig,
-    pub ipc: IpcConfig,
+    /// The daemon's sections of the file (rt, bus, drives, safety, reference, ipc), checked.
+    pub sections: DaemonSections,
     /// Where the file was read from (relative paths inside it resolve against its folder).
     pub path: PathBuf,
     /// The drives' node ids and firmware, as the codec speaks them.
@@ -112,12 +108,7 @@ impl DaemonConfig {
         }
         Ok(Self {
             control,
-            rt: file.rt,
-            bus: file.bus,
-            drives: file.drives,
-            safety: file.safety,
-            reference: file.reference,
-            ipc: file.ipc,
+            sections: file,
             path: path.to_path_buf(),
             nodes,
             wheels,
@@ -134,13 +125,13 @@ impl DaemonConfig {
 
     /// The sensor staleness limit: N periods or the minimum in ms, whichever is longer.
     pub fn sensor_stale_ns(&self) -> u64 {
-        let periods = self.safety.sensor_stale_periods as u64 * self.period_ns();
-        periods.max((self.safety.sensor_stale_min_ms * 1e6) as u64)
+        let periods = self.sections.safety.sensor_stale_periods as u64 * self.period_ns();
+        periods.max((self.sections.safety.sensor_stale_min_ms * 1e6) as u64)
     }
 
     /// A drive whose heartbeat is older than this is a fault, ns.
     pub fn heartbeat_timeout_ns(&self) -> u64 {
-        (self.drives.heartbeat_timeout_ms * 1e6) as u64
+        (self.sections.drives.heartbeat_timeout_ms * 1e6) as u64
     }
 
     /// The longest a silent sensor can keep the robot under control, ns: the fault is seen in

@@ -1,4 +1,4 @@
-//! One period of the real-time loop (DESIGN §6): drain received frames (non-blocking) → check
+//! One period of the real-time loop (docs/daemon.md, "One period"): drain received frames (non-blocking) → check
 //! freshness and faults → estimate → control → write torques → publish. Generic over the bus,
 //! the clock and where the samples go, so tests drive it with a fake clock and a recorder.
 //!

@@ -66,7 +66,7 @@ fn check_config(file: &Path) -> ExitCode {
         load.frames_per_cycle,
         BusLoad::BITS_PER_FRAME,
         load.cycle_time_us,
-        cfg.bus.bitrate,
+        cfg.sections.bus.bitrate,
         load.load * 100.0,
         control.rate_hz
     );

@@ -1,6 +1,6 @@
 //! Odometry: pose (X, Y, δ) and velocities (v, ω) from the wheel encoders and the IMU.
 //!
-//! Encoders measure each wheel *relative to the body* (DESIGN §3), so a wheel's ground travel is
+//! Encoders measure each wheel *relative to the body* (docs/control.md, "Parameters"), so a wheel's ground travel is
 //! R·(Δφ + Δθ). Heading integrates the IMU yaw rate (a gyro does not slip with the wheels); v and
 //! ω come from the wheels: v = R((φ̇_r + φ̇_l)/2 + θ̇), ω = R(φ̇_r − φ̇_l)/D̄ (misprint 3 corrected:
 //! the paper divides by 2, not by D̄).

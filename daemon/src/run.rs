@@ -72,7 +72,7 @@ pub fn open_bus(spec: &BusSpec, nodes: &NodeMap) -> Result<AnyBus, OpenError> {
 
 /// Everything the loop needs, from a configuration that passed every check.
 pub fn loop_setup(cfg: &DaemonConfig) -> LoopSetup {
-    let r = &cfg.reference;
+    let r = &cfg.sections.reference;
     let start = Pose {
         x: r.start[0],
         y: r.start[1],
@@ -85,7 +85,7 @@ pub fn loop_setup(cfg: &DaemonConfig) -> LoopSetup {
         thresholds: Thresholds {
             sensor_stale_ns: cfg.sensor_stale_ns(),
             heartbeat_timeout_ns: cfg.heartbeat_timeout_ns(),
-            arming_timeout_ns: ms(cfg.drives.arming_timeout_ms),
+            arming_timeout_ns: ms(cfg.sections.drives.arming_timeout_ms),
             tilt_rad: control.limits.tilt_rad,
             repeat_ns: ms(100.0),
             foreign_quiet_ns: FOREIGN_QUIET_NS,
@@ -105,16 +105,16 @@ const SUPERVISION_PERIOD: Duration = Duration::from_millis(10);
 /// Runs the daemon until SIGTERM/SIGINT. Returns once the drives have been told to idle.
 pub fn run(cfg: DaemonConfig, bus_override: Option<BusSpec>) -> Result<(), RunError> {
     // One daemon per prefix, refused before anything touches the bus or IPC; held until return.
-    let _instance = InstanceLock::acquire(&cfg.ipc.prefix)?;
+    let _instance = InstanceLock::acquire(&cfg.sections.ipc.prefix)?;
     let control = &cfg.control;
     let spec = match bus_override {
         Some(spec) => spec,
-        None => BusSpec::parse(&cfg.bus.default)?,
+        None => BusSpec::parse(&cfg.sections.bus.default)?,
     };
     let setup = loop_setup(&cfg);
     let bus = open_bus(&spec, &setup.nodes)?;
 
-    let names = ServiceNames::new(&cfg.ipc.prefix)?;
+    let names = ServiceNames::new(&cfg.sections.ipc.prefix)?;
     let ipc_node = node(&format!("balanced-daemon-{}", std::process::id()))?;
     let (sink, publishers) = publishing(&ipc_node, &names)?;
     let stats_port = publisher::<LoopStatsSample>(&ipc_node, &names)?;
@@ -125,7 +125,7 @@ pub fn run(cfg: DaemonConfig, bus_override: Option<BusSpec>) -> Result<(), RunEr
     let status = Arc::new(LoopStatus::new(setup.thresholds.foreign_quiet_ns));
     let (stats_writer, stats_reader) = stats_handoff(&LoopStats::new(setup.period_ns));
     let control_thread = ControlThread::start(
-        &cfg.rt,
+        &cfg.sections.rt,
         LoopParts {
             bus,
             setup,
@@ -134,7 +134,7 @@ pub fn run(cfg: DaemonConfig, bus_override: Option<BusSpec>) -> Result<(), RunEr
             stop: signals.flag(),
             status: Arc::clone(&status),
             stats: stats_writer,
-            arm_on_start: cfg.safety.arm_on_start,
+            arm_on_start: cfg.sections.safety.arm_on_start,
         },
     )?;
     // Publishing (and logging the loop's transitions) happens here, off the real-time thread.
@@ -150,13 +150,13 @@ pub fn run(cfg: DaemonConfig, bus_override: Option<BusSpec>) -> Result<(), RunEr
     let mut stats = StatsPublisher::start(
         stats_port,
         stats_reader,
-        Duration::from_secs_f64(cfg.ipc.stats_interval_ms * 1e-3),
+        Duration::from_secs_f64(cfg.sections.ipc.stats_interval_ms * 1e-3),
     );
 
     let clock = MonotonicClock;
     loop {
         std::thread::sleep(SUPERVISION_PERIOD);
-        commands.serve(&status, clock.now(), &cfg.reference);
+        commands.serve(&status, clock.now(), &cfg.sections.reference);
         // The watchdog is fed only while the loop makes progress, so a stuck loop is restarted.
         watchdog.tick(stats.tick(clock.now()).cycles);
         if control_thread.is_finished() {

@@ -1,4 +1,4 @@
-//! The safety state machine of DESIGN §7: `Init → Arming → Running → Fault`, `Disarmed` on
+//! The safety state machine (docs/daemon.md, "Safety state machine"): `Init → Arming → Running → Fault`, `Disarmed` on
 //! request and `Stopping` on SIGTERM/SIGINT. Pure logic on injected time: each call gets what
 //! the loop observed this period and returns what the loop must do in this same period, so any
 //! fault means zero torque and idle drives within the period it is seen.

@@ -274,8 +274,8 @@ fn the_udev_rule_gives_the_service_group_the_pm_qos_device() {
     // The robot configuration asks for the request the rule makes possible.
     let cfg =
         daemon::config::DaemonConfig::load(&repo_file("deploy/config/balanced.toml")).unwrap();
-    assert_eq!(cfg.rt.cpu_dma_latency_us, Some(0));
-    assert!(cfg.rt.exclusive_cpu);
+    assert_eq!(cfg.sections.rt.cpu_dma_latency_us, Some(0));
+    assert!(cfg.sections.rt.exclusive_cpu);
 }
 
 /// The root-path of the shipped iceoryx2 config, as every balanced process parses it.

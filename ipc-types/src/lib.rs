@@ -1,4 +1,4 @@
-//! Zero-copy payloads and service names shared by every balanced process (DESIGN §8).
+//! Zero-copy payloads and service names shared by every balanced process (docs/daemon.md, "IPC (iceoryx2)").
 //!
 //! Every process must be built against the same iceoryx2 version (the workspace pins one).
 

@@ -56,7 +56,7 @@ macro_rules! wire_enum {
 }
 
 wire_enum! {
-    /// The daemon's safety state (DESIGN §7).
+    /// The daemon's safety state (docs/daemon.md, "Safety state machine").
     Mode: "mode" {
         /// Started, drives not yet commanded.
         Init = 0,

@@ -220,7 +220,14 @@ pub fn subscribe<T: Topic>(
     node: &Node<Svc>,
     names: &ServiceNames,
 ) -> Result<iceoryx2::port::subscriber::Subscriber<Svc, T, ()>, IpcError> {
-    let factory = open_topic::<T>(node, names)?;
+    subscriber_on(&open_topic::<T>(node, names)?, names)
+}
+
+/// A subscriber on an opened service of topic `T`, with the clients' buffer size.
+pub fn subscriber_on<T: Topic>(
+    factory: &publish_subscribe::PortFactory<Svc, T, ()>,
+    names: &ServiceNames,
+) -> Result<iceoryx2::port::subscriber::Subscriber<Svc, T, ()>, IpcError> {
     factory
         .subscriber_builder()
         .buffer_size(SUBSCRIBER_BUFFER)

@@ -1,6 +1,7 @@
-//! Clients of a running balanced daemon (DESIGN §1, §8): `balanced-monitor`, a live terminal
-//! view and command client, and `balanced-log`, which records every service to MCAP (and CSV),
-//! serves it live over the Foxglove WebSocket protocol and plots recordings.
+//! Clients of a running balanced daemon (docs/monitoring.md; the services: docs/daemon.md,
+//! "IPC"): `balanced-monitor`, a live terminal view and command client, and `balanced-log`,
+//! which records every service to MCAP (and CSV), serves it live over the Foxglove WebSocket
+//! protocol and plots recordings.
 //!
 //! Both only subscribe to the daemon's services and drain their own buffers, so they never slow
 //! the daemon's loop.

@@ -7,7 +7,7 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
 use iceoryx2::service::port_factory::PortFactory as _;
-use ipc_types::services::{open_topic, Svc, SUBSCRIBER_BUFFER};
+use ipc_types::services::{open_topic, subscriber_on, Svc};
 use ipc_types::{IpcError, ServiceNames};
 /// CLOCK_MONOTONIC now, ns: the clock every payload's `t_ns` is taken on.
 pub use os::clock::monotonic_ns;
@@ -25,14 +25,7 @@ impl<T: Recorded> Tap<T> {
     /// Opens the existing service of `T` and subscribes to it (receiving its history).
     pub fn open(node: &Node<Svc>, names: &ServiceNames) -> Result<Self, IpcError> {
         let factory = open_topic::<T>(node, names)?;
-        let subscriber = factory
-            .subscriber_builder()
-            .buffer_size(SUBSCRIBER_BUFFER)
-            .create()
-            .map_err(|e| IpcError::Port {
-                service: T::service_name(names),
-                detail: format!("{e:?}"),
-            })?;
+        let subscriber = subscriber_on(&factory, names)?;
         Ok(Self {
             factory,
             subscriber,

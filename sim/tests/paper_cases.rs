@@ -1,5 +1,5 @@
 //! Both reference cases of the paper's §IV with the shipped defaults, against the figures of an
-//! independent simulation (DESIGN §4): max |θ| ≈ 0.11 / 0.12 rad; case 1 y_e, δ_e below 1 mm /
+//! independent simulation (docs/control.md, "The reference figures"): max |θ| ≈ 0.11 / 0.12 rad; case 1 y_e, δ_e below 1 mm /
 //! 1 mrad; case 2 y_e ≈ 0.024 m, δ_e ≈ 0.013 rad; x_e RMS ≈ 0.10 m in both. The bands are ±15 %.
 
 use control::{paper_defaults, Reference};

@@ -3,7 +3,7 @@
 //! daemon does (the fault and its cause, no re-arming by itself, a clean restart) and what the
 //! robot feels (the simulator's true wheel torques), and prints the figure it measures.
 //!
-//! Timing bounds are generous (DESIGN §9: these machines stall for up to ≈ 10 ms): the lower
+//! Timing bounds are generous (docs/realtime.md, "The machines the tests run on": they stall for up to ≈ 10 ms): the lower
 //! bounds follow from the configured thresholds, the upper ones are far above them. The cases
 //! run one at a time, so that one case's load does not stall another's figures.
 
