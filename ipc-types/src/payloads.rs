@@ -125,6 +125,16 @@ wire_enum! {
     }
 }
 
+wire_enum! {
+    /// Which way a CAN frame went, seen from the daemon.
+    FrameDirection: "frame direction" {
+        /// Taken off the bus by the control loop.
+        Rx = 0,
+        /// Written to the bus by the control loop.
+        Tx = 1,
+    }
+}
+
 /// Robot state and controller internals, once per control period.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
@@ -357,4 +367,30 @@ pub struct TruthSample {
     /// Wheel torques the plant applies, N·m.
     pub tau_right: f64,
     pub tau_left: f64,
+}
+
+/// One CAN frame the control loop took off the bus or wrote to it.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
+#[type_name("balanced::FrameSample.v1")]
+pub struct FrameSample {
+    /// Frame counter since the daemon started: every frame the loop handled, received or sent,
+    /// in order, including those the telemetry ring had to drop (a gap is a loss).
+    pub seq: u64,
+    /// CLOCK_MONOTONIC when the frame was taken off the bus or written to it, ns.
+    pub t_ns: u64,
+    /// The control period it belongs to ([`StateSample::seq`]).
+    pub period: u64,
+    /// The identifier, 11 or 29 bits, without format flags.
+    pub id: u32,
+    /// [`FrameDirection`] code.
+    pub direction: u8,
+    /// 1 for a 29-bit identifier.
+    pub extended: u8,
+    /// 1 for a remote (RTR) frame.
+    pub rtr: u8,
+    /// Data length code (for RTR frames: the requested length), 0..=8.
+    pub dlc: u8,
+    /// The payload; bytes past `dlc` (and all of an RTR frame's) are 0.
+    pub data: [u8; 8],
 }

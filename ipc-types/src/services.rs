@@ -12,8 +12,8 @@ use iceoryx2::service::port_factory::{publish_subscribe, request_response};
 use thiserror::Error;
 
 use crate::payloads::{
-    CommandRequest, CommandResponse, EventSample, LoopStatsSample, ObserverSample, StateSample,
-    TruthSample,
+    CommandRequest, CommandResponse, EventSample, FrameSample, LoopStatsSample, ObserverSample,
+    StateSample, TruthSample,
 };
 use crate::root::{IpcRoot, RootError};
 
@@ -29,6 +29,12 @@ pub const MAX_SUBSCRIBERS: usize = 16;
 pub const MAX_NODES: usize = 24;
 /// Samples a slow subscriber can hold before it loses the oldest.
 pub const SUBSCRIBER_BUFFER: usize = 64;
+/// Frames a subscriber can hold before it loses the oldest: at 1 kHz and about 6 frames a
+/// period (4 sensor frames and 2 heartbeats in, 2 torque frames out, more while arming), 1024
+/// frames are some 170 ms, more than twice the longest sleep `balanced-log --poll-ms` allows
+/// (20 ms) plus the logger's once-a-second service retry; the state service's 64 samples are
+/// 64 ms.
+pub const FRAME_SUBSCRIBER_BUFFER: usize = 1024;
 /// Events a late subscriber still receives.
 pub const EVENT_HISTORY: usize = 16;
 
@@ -98,6 +104,10 @@ impl ServiceNames {
     pub fn loop_stats(&self) -> String {
         format!("{}/loop_stats", self.prefix)
     }
+    /// Daemon: [`FrameSample`] for every CAN frame the loop received or sent.
+    pub fn frames(&self) -> String {
+        format!("{}/frames", self.prefix)
+    }
     /// Daemon: [`EventSample`] on every transition.
     pub fn events(&self) -> String {
         format!("{}/events", self.prefix)
@@ -116,6 +126,8 @@ impl ServiceNames {
 pub trait Topic: Debug + Copy + ZeroCopySend + 'static {
     /// Samples a subscriber that attaches late receives at once.
     const HISTORY: usize;
+    /// Samples a subscriber can hold before it loses the oldest.
+    const BUFFER: usize = SUBSCRIBER_BUFFER;
     fn service_name(names: &ServiceNames) -> String;
 }
 
@@ -135,6 +147,14 @@ topic!(ObserverSample, 1, observer);
 topic!(LoopStatsSample, 1, loop_stats);
 topic!(EventSample, EVENT_HISTORY, events);
 topic!(TruthSample, 1, truth);
+
+impl Topic for FrameSample {
+    const HISTORY: usize = 1;
+    const BUFFER: usize = FRAME_SUBSCRIBER_BUFFER;
+    fn service_name(names: &ServiceNames) -> String {
+        names.frames()
+    }
+}
 
 /// A node for a balanced process, under this installation's iceoryx2 root
 /// ([`crate::root`]). Signal handling stays with the process; dead nodes' leftovers are removed
@@ -197,7 +217,7 @@ pub fn create_topic<T: Topic>(
         .max_publishers(2)
         .max_nodes(MAX_NODES)
         .history_size(T::HISTORY)
-        .subscriber_max_buffer_size(SUBSCRIBER_BUFFER)
+        .subscriber_max_buffer_size(T::BUFFER)
         .enable_safe_overflow(true)
         .open_or_create()
         .map_err(|e| open_error(&name, names, format!("{e:?}")))
@@ -223,14 +243,14 @@ pub fn subscribe<T: Topic>(
     subscriber_on(&open_topic::<T>(node, names)?, names)
 }
 
-/// A subscriber on an opened service of topic `T`, with the clients' buffer size.
+/// A subscriber on an opened service of topic `T`, with the topic's buffer size.
 pub fn subscriber_on<T: Topic>(
     factory: &publish_subscribe::PortFactory<Svc, T, ()>,
     names: &ServiceNames,
 ) -> Result<iceoryx2::port::subscriber::Subscriber<Svc, T, ()>, IpcError> {
     factory
         .subscriber_builder()
-        .buffer_size(SUBSCRIBER_BUFFER)
+        .buffer_size(T::BUFFER)
         .create()
         .map_err(|e| IpcError::Port {
             service: T::service_name(names),

@@ -104,6 +104,43 @@ fn truth_sample_layout() {
 }
 
 #[test]
+fn frame_sample_layout() {
+    assert_eq!(size_of::<FrameSample>(), 40);
+    assert_eq!(align_of::<FrameSample>(), 8);
+    assert_eq!(offset_of!(FrameSample, seq), 0);
+    assert_eq!(offset_of!(FrameSample, t_ns), 8);
+    assert_eq!(offset_of!(FrameSample, period), 16);
+    assert_eq!(offset_of!(FrameSample, id), 24);
+    assert_eq!(offset_of!(FrameSample, direction), 28);
+    assert_eq!(offset_of!(FrameSample, extended), 29);
+    assert_eq!(offset_of!(FrameSample, rtr), 30);
+    assert_eq!(offset_of!(FrameSample, dlc), 31);
+    assert_eq!(offset_of!(FrameSample, data), 32);
+    assert_eq!(type_name::<FrameSample>(), "balanced::FrameSample.v1");
+    let directions: Vec<(u8, &str)> = FrameDirection::ALL
+        .iter()
+        .map(|d| (d.code(), d.name()))
+        .collect();
+    assert_eq!(directions, [(0, "Rx"), (1, "Tx")]);
+    assert_eq!(
+        FrameDirection::try_from(2).unwrap_err().to_string(),
+        "unknown frame direction code 2"
+    );
+}
+
+#[test]
+fn frames_service_is_sized_for_a_logger_between_drains() {
+    use ipc_types::services::{FRAME_SUBSCRIBER_BUFFER, SUBSCRIBER_BUFFER};
+    let names = ServiceNames::new("balanced").unwrap();
+    assert_eq!(FrameSample::service_name(&names), "balanced/frames");
+    assert_eq!(<FrameSample as Topic>::HISTORY, 1);
+    assert_eq!(<FrameSample as Topic>::BUFFER, FRAME_SUBSCRIBER_BUFFER);
+    assert_eq!(<StateSample as Topic>::BUFFER, SUBSCRIBER_BUFFER);
+    // 1 kHz, 6 frames a period: more than 100 ms between two drains.
+    assert!(FRAME_SUBSCRIBER_BUFFER / 6 > 100);
+}
+
+#[test]
 fn wire_codes_are_pinned_and_unknown_codes_rejected() {
     let modes: Vec<(u8, &str)> = Mode::ALL.iter().map(|m| (m.code(), m.name())).collect();
     assert_eq!(

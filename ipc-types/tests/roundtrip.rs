@@ -103,3 +103,35 @@ fn prefixes_are_validated() {
     }
     assert_eq!(ServiceNames::new("r1").unwrap().state(), "r1/state");
 }
+
+#[test]
+fn a_frames_subscriber_holds_a_burst_of_frames_between_drains() {
+    let names = names("frames");
+    let daemon = node("daemon-frames").unwrap();
+    let publisher = create_topic::<FrameSample>(&daemon, &names)
+        .unwrap()
+        .publisher_builder()
+        .create()
+        .unwrap();
+    let logger = node("logger-frames").unwrap();
+    let subscriber = subscribe::<FrameSample>(&logger, &names).unwrap();
+    publisher.update_connections().unwrap();
+    let burst = services::FRAME_SUBSCRIBER_BUFFER as u64;
+    for seq in 0..burst {
+        publisher
+            .send_copy(FrameSample {
+                seq,
+                id: 0x009,
+                direction: FrameDirection::Rx.code(),
+                dlc: 8,
+                data: [seq as u8; 8],
+                ..Default::default()
+            })
+            .unwrap();
+    }
+    let mut got = Vec::new();
+    while let Some(s) = subscriber.receive().unwrap() {
+        got.push(s.seq);
+    }
+    assert_eq!(got, (0..burst).collect::<Vec<_>>(), "none lost");
+}
