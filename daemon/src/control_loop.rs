@@ -3,16 +3,17 @@
 //! the clock and where the samples go, so tests drive it with a fake clock and a recorder.
 //!
 //! Nothing here allocates, logs or blocks: the bus is non-blocking, publishing is a copy into
-//! shared memory, transitions are handed to the caller as fixed-size samples.
+//! shared memory, transitions and every frame received or sent are handed to the caller as
+//! fixed-size samples.
 
 use control::{Controller, Measurement, Pose, Reference};
 use drivers::{
     AxisState, BusState, CanBus, ControlMode, InputMode, Message, NodeMap, SendError, Wheel,
     WheelDrive,
 };
-use ipc_types::{Cause, EventSample, Mode, ObserverSample, StateSample};
+use ipc_types::{Cause, EventSample, FrameDirection, Mode, ObserverSample, StateSample};
 
-use crate::ipc::{measured_state, record_control};
+use crate::ipc::{frame_sample, measured_state, record_control};
 use crate::loop_stats::LoopStats;
 use crate::odometry::{Odometry, WheelReading};
 use crate::rt::{Clock, Tick};
@@ -30,6 +31,8 @@ pub trait Sink {
     fn state(&mut self, sample: &StateSample);
     fn observer(&mut self, sample: &ObserverSample);
     fn event(&mut self, sample: &EventSample);
+    /// Every frame the loop takes off the bus or writes to it, as it happens.
+    fn frame(&mut self, sample: &ipc_types::FrameSample);
 }
 
 /// An input from the command thread, already validated against the configuration.
@@ -93,6 +96,8 @@ pub struct ControlLoop<B: CanBus> {
     stats: LoopStats,
     seq: u64,
     event_seq: u64,
+    /// Frames handed to the sink so far (the frame samples' `seq`).
+    frame_seq: u64,
     h: f64,
     /// Bus error counters at the end of the previous period.
     errors_seen: u64,
@@ -144,6 +149,7 @@ impl<B: CanBus> ControlLoop<B> {
             stats,
             seq: 0,
             event_seq: 0,
+            frame_seq: 0,
             h: setup.period_ns as f64 * 1e-9,
             errors_seen: 0,
             mode_sent_ns: 0,
@@ -169,7 +175,12 @@ impl<B: CanBus> ControlLoop<B> {
 
     /// Takes what arrived; returns when the last sensor frame was taken off the bus this period,
     /// and the last foreign command frame.
-    fn drain(&mut self, now: u64, clock: &impl Clock) -> (Option<u64>, Option<ForeignFrame>) {
+    fn drain(
+        &mut self,
+        now: u64,
+        clock: &impl Clock,
+        sink: &mut impl Sink,
+    ) -> (Option<u64>, Option<ForeignFrame>) {
         let mut last_sensor = None;
         let mut foreign = None;
         for _ in 0..MAX_FRAMES_PER_CYCLE {
@@ -180,6 +191,7 @@ impl<B: CanBus> ControlLoop<B> {
                 Err(_) => break,
             };
             self.stats.counters.frames_in += 1;
+            self.hand_frame(FrameDirection::Rx, &frame, clock.now(), sink);
             let message = match Message::decode(&frame, &self.setup.nodes) {
                 Ok(m) => m,
                 Err(_) => {
@@ -244,55 +256,103 @@ impl<B: CanBus> ControlLoop<B> {
         (last_sensor, foreign)
     }
 
-    fn send(&mut self, message: Message) {
-        match self.bus.send(&message.encode()) {
-            Ok(()) => self.stats.counters.frames_out += 1,
+    /// Hands one frame of this period to the sink, numbered.
+    fn hand_frame(
+        &mut self,
+        direction: FrameDirection,
+        frame: &drivers::CanFrame,
+        t_ns: u64,
+        sink: &mut impl Sink,
+    ) {
+        sink.frame(&frame_sample(
+            self.frame_seq,
+            t_ns,
+            self.seq,
+            direction,
+            frame,
+        ));
+        self.frame_seq += 1;
+    }
+
+    fn send(&mut self, message: Message, clock: &impl Clock, sink: &mut impl Sink) {
+        let frame = message.encode();
+        match self.bus.send(&frame) {
+            Ok(()) => {
+                self.stats.counters.frames_out += 1;
+                self.hand_frame(FrameDirection::Tx, &frame, clock.now(), sink);
+            }
             // Nothing acknowledges (or the bus is saturated): counted, survived.
             Err(SendError::NoBufferSpace) => self.stats.counters.enobufs += 1,
             Err(_) => self.stats.counters.bus_errors += 1,
         }
     }
 
-    fn send_torques(&mut self, right_nm: f64, left_nm: f64) {
+    fn send_torques(
+        &mut self,
+        right_nm: f64,
+        left_nm: f64,
+        clock: &impl Clock,
+        sink: &mut impl Sink,
+    ) {
         for (wheel, tau) in [(Wheel::Right, right_nm), (Wheel::Left, left_nm)] {
             let drive = self.setup.wheels[wheel_index(wheel)];
-            self.send(Message::SetInputTorque {
-                node: self.setup.nodes.node(wheel),
-                torque_nm: drive.wheel_nm_to_motor_nm(tau as f32),
-            });
+            self.send(
+                Message::SetInputTorque {
+                    node: self.setup.nodes.node(wheel),
+                    torque_nm: drive.wheel_nm_to_motor_nm(tau as f32),
+                },
+                clock,
+                sink,
+            );
         }
     }
 
-    fn send_drive_commands(&mut self, d: &Decision) {
+    fn send_drive_commands(&mut self, d: &Decision, clock: &impl Clock, sink: &mut impl Sink) {
         for wheel in [Wheel::Right, Wheel::Left] {
             let node = self.setup.nodes.node(wheel);
+            let mut send = |lp: &mut Self, m: Message| lp.send(m, clock, sink);
             if d.drives.estop {
-                self.send(Message::Estop { node });
+                send(self, Message::Estop { node });
             }
             if d.drives.idle {
-                self.send(Message::SetAxisState {
-                    node,
-                    state: AxisState::Idle,
-                });
+                send(
+                    self,
+                    Message::SetAxisState {
+                        node,
+                        state: AxisState::Idle,
+                    },
+                );
             }
             if d.drives.arm {
-                self.send(Message::ClearErrors {
-                    node,
-                    identify: false,
-                });
-                self.send(Message::SetControllerMode {
-                    node,
-                    control_mode: ControlMode::TorqueControl,
-                    input_mode: InputMode::Passthrough,
-                });
-                self.send(Message::SetInputTorque {
-                    node,
-                    torque_nm: 0.0,
-                });
-                self.send(Message::SetAxisState {
-                    node,
-                    state: AxisState::ClosedLoopControl,
-                });
+                send(
+                    self,
+                    Message::ClearErrors {
+                        node,
+                        identify: false,
+                    },
+                );
+                send(
+                    self,
+                    Message::SetControllerMode {
+                        node,
+                        control_mode: ControlMode::TorqueControl,
+                        input_mode: InputMode::Passthrough,
+                    },
+                );
+                send(
+                    self,
+                    Message::SetInputTorque {
+                        node,
+                        torque_nm: 0.0,
+                    },
+                );
+                send(
+                    self,
+                    Message::SetAxisState {
+                        node,
+                        state: AxisState::ClosedLoopControl,
+                    },
+                );
             }
         }
     }
@@ -320,7 +380,7 @@ impl<B: CanBus> ControlLoop<B> {
         let start = clock.now();
         let now = tick.woke_ns;
         self.stats.record_tick(tick);
-        let (last_sensor, foreign) = self.drain(now, clock);
+        let (last_sensor, foreign) = self.drain(now, clock, sink);
 
         let request = match input {
             Some(Input::Request(r)) => Some(r),
@@ -395,7 +455,7 @@ impl<B: CanBus> ControlLoop<B> {
             let r = self.reference.sample();
             let out = self.controller.step(&m, &r);
             if out.is_finite() {
-                self.send_torques(out.wheels.right, out.wheels.left);
+                self.send_torques(out.wheels.right, out.wheels.left, clock, sink);
                 record_control(&mut sample, &mut observer, self.reference.time(), &r, &out);
                 self.reference.advance(self.h);
             } else {
@@ -403,21 +463,25 @@ impl<B: CanBus> ControlLoop<B> {
             }
         }
         if decision.zero_torque {
-            self.send_torques(0.0, 0.0);
+            self.send_torques(0.0, 0.0, clock, sink);
         }
         if decision.drives.arm {
             self.mode_sent_ns = now;
         } else if decision.control && now.saturating_sub(self.mode_sent_ns) >= MODE_REFRESH_NS {
             self.mode_sent_ns = now;
             for wheel in [Wheel::Right, Wheel::Left] {
-                self.send(Message::SetControllerMode {
-                    node: self.setup.nodes.node(wheel),
-                    control_mode: ControlMode::TorqueControl,
-                    input_mode: InputMode::Passthrough,
-                });
+                self.send(
+                    Message::SetControllerMode {
+                        node: self.setup.nodes.node(wheel),
+                        control_mode: ControlMode::TorqueControl,
+                        input_mode: InputMode::Passthrough,
+                    },
+                    clock,
+                    sink,
+                );
             }
         }
-        self.send_drive_commands(&decision);
+        self.send_drive_commands(&decision, clock, sink);
         let written = clock.now();
         let compute_ns = written.saturating_sub(start);
         self.stats.record_compute(compute_ns);

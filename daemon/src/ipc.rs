@@ -2,14 +2,17 @@
 //! statistics as a payload, and the command service's validation.
 
 use std::sync::atomic::{AtomicU32, AtomicU64, AtomicU8, Ordering};
+use std::sync::Arc;
 
+use drivers::CanFrame;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use ipc_types::services::{create_topic, Svc};
 use ipc_types::{
-    CommandKind, CommandRequest, CommandResponse, EventSample, FixedText, IpcError, LatencySummary,
-    LoopStatsSample, Mode, ObserverSample, ServiceNames, StateSample, Text, Topic,
+    CommandKind, CommandRequest, CommandResponse, EventSample, FixedText, FrameDirection,
+    FrameSample, IpcError, LatencySummary, LoopStatsSample, Mode, ObserverSample, ServiceNames,
+    StateSample, Text, Topic,
 };
 
 use control::{ControlOutput, Measurement, RefSample};
@@ -93,6 +96,46 @@ fn publish<T: Topic>(p: &Publisher<Svc, T, ()>, value: &T) -> bool {
 
 /// Samples the real-time thread can hold before the publisher thread takes them (1 s at 1 kHz).
 pub const RING_CAPACITY: usize = 1024;
+/// Frames the real-time thread can hold before the publisher thread takes them: about 1.3 s at
+/// 1 kHz and 6 frames a period, like the state ring's second.
+pub const FRAME_RING_CAPACITY: usize = 8192;
+
+/// The payload of one frame the loop received or sent: frame number `seq`, taken off the bus
+/// or written at `t_ns`, in control period `period`. Plain stores: it runs in the cycle.
+pub fn frame_sample(
+    seq: u64,
+    t_ns: u64,
+    period: u64,
+    direction: FrameDirection,
+    frame: &CanFrame,
+) -> FrameSample {
+    let mut data = [0u8; 8];
+    let bytes = frame.data();
+    data[..bytes.len()].copy_from_slice(bytes);
+    let id = frame.id();
+    FrameSample {
+        seq,
+        t_ns,
+        period,
+        id: id.raw(),
+        direction: direction.code(),
+        extended: id.is_extended() as u8,
+        rtr: frame.is_remote() as u8,
+        dlc: frame.dlc(),
+        data,
+    }
+}
+
+/// Frames dropped because the frame ring was full, shared by the loop's side (which counts)
+/// and the publisher thread (which reports the count when it stops).
+#[derive(Debug, Clone, Default)]
+pub struct FrameDrops(Arc<AtomicU64>);
+
+impl FrameDrops {
+    pub fn get(&self) -> u64 {
+        self.0.load(Ordering::Relaxed)
+    }
+}
 
 /// The real-time side of publishing: wait-free single-producer rings, no allocation, no
 /// system call. iceoryx2 allocates a small shared-state object for every sample it loans, so
@@ -101,8 +144,11 @@ pub struct RingSink {
     state: rtrb::Producer<StateSample>,
     observer: rtrb::Producer<ObserverSample>,
     events: rtrb::Producer<EventSample>,
-    /// Samples lost because a ring was full (the publisher thread fell behind).
+    frames: rtrb::Producer<FrameSample>,
+    /// Samples lost because a ring was full (the publisher thread fell behind); frames are
+    /// counted apart, in [`RingSink::frame_drops`].
     pub lost: u64,
+    pub frame_drops: FrameDrops,
 }
 
 impl Sink for RingSink {
@@ -117,6 +163,12 @@ impl Sink for RingSink {
     fn event(&mut self, sample: &EventSample) {
         self.lost += self.events.push(*sample).is_err() as u64;
     }
+
+    fn frame(&mut self, sample: &FrameSample) {
+        if self.frames.push(*sample).is_err() {
+            self.frame_drops.0.fetch_add(1, Ordering::Relaxed);
+        }
+    }
 }
 
 /// The non-real-time side: drains the rings into iceoryx2.
@@ -124,11 +176,15 @@ pub struct Publishers {
     state_rx: rtrb::Consumer<StateSample>,
     observer_rx: rtrb::Consumer<ObserverSample>,
     events_rx: rtrb::Consumer<EventSample>,
+    frames_rx: rtrb::Consumer<FrameSample>,
     state: Publisher<Svc, StateSample, ()>,
     observer: Publisher<Svc, ObserverSample, ()>,
     events: Publisher<Svc, EventSample, ()>,
+    frames: Publisher<Svc, FrameSample, ()>,
     /// Samples iceoryx2 refused.
     pub lost: u64,
+    /// Frames the loop's side dropped on a full frame ring.
+    pub frame_drops: FrameDrops,
     pumps: u64,
 }
 
@@ -140,21 +196,28 @@ pub fn publishing(
     let (state_tx, state_rx) = rtrb::RingBuffer::new(RING_CAPACITY);
     let (observer_tx, observer_rx) = rtrb::RingBuffer::new(RING_CAPACITY);
     let (events_tx, events_rx) = rtrb::RingBuffer::new(64);
+    let (frames_tx, frames_rx) = rtrb::RingBuffer::new(FRAME_RING_CAPACITY);
+    let frame_drops = FrameDrops::default();
     Ok((
         RingSink {
             state: state_tx,
             observer: observer_tx,
             events: events_tx,
+            frames: frames_tx,
             lost: 0,
+            frame_drops: frame_drops.clone(),
         },
         Publishers {
             state_rx,
             observer_rx,
             events_rx,
+            frames_rx,
             state: publisher(node, names)?,
             observer: publisher(node, names)?,
             events: publisher(node, names)?,
+            frames: publisher(node, names)?,
             lost: 0,
+            frame_drops,
             pumps: 0,
         },
     ))
@@ -176,6 +239,10 @@ impl Publishers {
         while let Ok(e) = self.events_rx.pop() {
             self.lost += !publish(&self.events, &e) as u64;
             on_event(&e);
+            moved += 1;
+        }
+        while let Ok(f) = self.frames_rx.pop() {
+            self.lost += !publish(&self.frames, &f) as u64;
             moved += 1;
         }
         // iceoryx2 delivers a service's history to a new subscriber when the publisher updates

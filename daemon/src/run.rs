@@ -167,7 +167,7 @@ pub fn run(cfg: DaemonConfig, bus_override: Option<BusSpec>) -> Result<(), RunEr
     // In reverse order; the control thread has ended already, telemetry drains its last events.
     watchdog.stop();
     let control_result = control_thread.stop();
-    let lost = telemetry.stop();
+    let (lost, frame_drops) = telemetry.stop();
     control_result?;
     // The loop ends only after a stop request has idled the drives; anything else is a failure
     // that systemd must see (Restart=on-failure).
@@ -176,6 +176,12 @@ pub fn run(cfg: DaemonConfig, bus_override: Option<BusSpec>) -> Result<(), RunEr
     }
     if lost > 0 {
         tracing::warn!(lost, "samples iceoryx2 could not take");
+    }
+    if frame_drops > 0 {
+        tracing::warn!(
+            frame_drops,
+            "bus frames dropped on a full frame ring, not logged"
+        );
     }
     stats.stop();
     Ok(())

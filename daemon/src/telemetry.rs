@@ -1,5 +1,5 @@
 //! The telemetry part of the daemon: a thread that moves what the control loop left in its
-//! rings (states, observer samples, events) into iceoryx2, and logs the loop's transitions, so
+//! rings (states, observer samples, events, bus frames) into iceoryx2, and logs the loop's transitions, so
 //! that neither publishing nor logging ever runs on the real-time thread.
 
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -20,7 +20,7 @@ pub struct TelemetryError(#[source] std::io::Error);
 /// The running publisher thread.
 pub struct Telemetry {
     done: Arc<AtomicBool>,
-    thread: JoinHandle<u64>,
+    thread: JoinHandle<(u64, u64)>,
 }
 
 /// One log line per transition of the loop; a fault at error level.
@@ -44,8 +44,20 @@ impl Telemetry {
         let thread = std::thread::Builder::new()
             .name("balanced-pub".into())
             .spawn(move || {
+                let mut drops_told = 0;
+                let mut told_at = std::time::Instant::now();
                 loop {
                     let finished = finished.load(Ordering::Acquire);
+                    // At most once a second, the frames the loop could not hand over.
+                    let drops = publishers.frame_drops.get();
+                    if drops > drops_told && told_at.elapsed() >= Duration::from_secs(1) {
+                        tracing::warn!(
+                            frame_drops = drops,
+                            "bus frames dropped on a full frame ring, not logged"
+                        );
+                        drops_told = drops;
+                        told_at = std::time::Instant::now();
+                    }
                     if publishers.pump(log_event) == 0 {
                         if finished {
                             break;
@@ -53,16 +65,17 @@ impl Telemetry {
                         std::thread::sleep(Duration::from_millis(1));
                     }
                 }
-                publishers.lost
+                (publishers.lost, publishers.frame_drops.get())
             })
             .map_err(TelemetryError)?;
         Ok(Self { done, thread })
     }
 
     /// Publishes what is left once the loop has ended (its last events included), then ends.
-    /// Returns how many samples iceoryx2 could not take.
-    pub fn stop(self) -> u64 {
+    /// Returns how many samples iceoryx2 could not take, and how many frames the loop's side
+    /// dropped on a full frame ring.
+    pub fn stop(self) -> (u64, u64) {
         self.done.store(true, Ordering::Release);
-        self.thread.join().unwrap_or(0)
+        self.thread.join().unwrap_or((0, 0))
     }
 }

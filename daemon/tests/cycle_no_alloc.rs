@@ -22,7 +22,7 @@ use drivers::{
     SendError,
 };
 use ipc_types::services::{node, subscribe};
-use ipc_types::{Cause, Mode, ServiceNames, StateSample};
+use ipc_types::{Cause, FrameDirection, FrameSample, Mode, ServiceNames, StateSample};
 
 #[global_allocator]
 static ALLOC: alloc_count::Counting = alloc_count::Counting;
@@ -168,6 +168,9 @@ fn the_cycle_allocates_nothing_and_logs_nothing() {
     let (mut sink, mut publishers) = publishing(&ipc, &names).unwrap();
     let monitor = node("noalloc-monitor").unwrap();
     let states = subscribe::<StateSample>(&monitor, &names).unwrap();
+    let frames = subscribe::<FrameSample>(&monitor, &names).unwrap();
+    let mut frame_seqs = Vec::with_capacity(40_000);
+    let (mut rx, mut tx, mut torques) = (0u64, 0u64, 0u64);
     let mut causes = Vec::new();
     let mut published = 0;
     let mut wake_histogram = [0u64; ipc_types::HISTOGRAM_BUCKETS];
@@ -231,6 +234,31 @@ fn the_cycle_allocates_nothing_and_logs_nothing() {
             // The fake clock stands still within a cycle, so compute and sensor-to-actuation
             // read 0 here; bench/tests/agreement.rs checks them on the real clock.
         }
+        // Every frame of the period, received and sent, stamped with the period and its time.
+        while let Some(f) = frames.receive().unwrap() {
+            assert_eq!(f.period, k, "frame {} handed in its own period", f.seq);
+            assert_eq!(f.t_ns, now, "the fake clock's time");
+            frame_seqs.push(f.seq);
+            let frame = if f.rtr == 1 {
+                CanFrame::new_remote(drivers::CanId::Standard(f.id as u16), f.dlc)
+            } else {
+                CanFrame::new_data(
+                    drivers::CanId::Standard(f.id as u16),
+                    &f.data[..f.dlc as usize],
+                )
+            }
+            .unwrap();
+            match FrameDirection::try_from(f.direction).unwrap() {
+                FrameDirection::Rx => rx += 1,
+                FrameDirection::Tx => {
+                    tx += 1;
+                    let map = drivers::NodeMap::default();
+                    if let Ok(Message::SetInputTorque { .. }) = Message::decode(&frame, &map) {
+                        torques += 1;
+                    }
+                }
+            }
+        }
     }
     // The arm on start waits for the 500 ms listening window, arming for the drives' answer.
     assert!(
@@ -268,6 +296,14 @@ fn the_cycle_allocates_nothing_and_logs_nothing() {
         "the cycle logged through tracing"
     );
     assert_eq!((sink.lost, publishers.lost), (0, 0));
+    assert_eq!(sink.frame_drops.get(), 0);
+    // Every frame reached the frames subscriber, numbered without a gap.
+    let counters = lp.stats().counters;
+    assert_eq!((rx, tx), (counters.frames_in, counters.frames_out));
+    // Six frames a period, five once the pitch is silent, and the foreign command.
+    assert_eq!(rx, 2000 * 6 + 1000 * 5 + 1);
+    assert!(torques >= 2 * 1400, "torques {torques}");
+    assert_eq!(frame_seqs, (0..rx + tx).collect::<Vec<_>>());
     // The loop's own statistics hold exactly the timing it was given.
     let stats = lp.stats();
     assert_eq!(stats.wake_latency.buckets, wake_histogram);
