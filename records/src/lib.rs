@@ -4,16 +4,20 @@
 //!   `balanced-monitor --json`), converted from the payload, with its JSON schema derived by
 //!   `schemars` from the same definition;
 //! - [`csv_row`]: the CSV row `balanced-log --csv` writes, built from those records;
+//! - [`frame`]: the JSON record of a bus frame and its `candump -L` line;
 //! - [`trace`]: a recording read back into the [`TraceRow`]s that the figures plot.
 //!
 //! The payloads themselves (`#[repr(C)]`, zero-copy) are `ipc_types`'; this crate is what a
 //! client makes of them.
 
 pub mod csv_row;
+pub mod frame;
 pub mod message;
 pub mod trace;
 
-use ipc_types::{EventSample, LoopStatsSample, ObserverSample, StateSample, Topic, TruthSample};
+use ipc_types::{
+    EventSample, FrameSample, LoopStatsSample, ObserverSample, StateSample, Topic, TruthSample,
+};
 use schemars::generate::SchemaSettings;
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
@@ -22,6 +26,7 @@ use serde::{Deserialize, Serialize};
 pub use trace::TraceRow;
 
 pub use csv_row::CsvRow;
+pub use frame::{CandumpError, CandumpLine, FrameRecord};
 pub use message::{
     cause_name, mode_name, EventRecord, LatencyRecord, LoopStatsRecord, ObserverRecord,
     StateRecord, TruthRecord,
@@ -82,6 +87,13 @@ recorded!(
     TruthRecord,
     "sim/truth",
     "balanced.TruthSample.v1"
+);
+
+recorded!(
+    FrameSample,
+    FrameRecord,
+    "frames",
+    "balanced.FrameSample.v1"
 );
 
 /// The MCAP / live topic of a service: `/{prefix}/{service}`, e.g. `/balanced/state`.
