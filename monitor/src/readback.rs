@@ -8,7 +8,8 @@ use serde::Serialize;
 
 use crate::MonitorError;
 use records::{
-    EventRecord, LoopStatsRecord, ObserverRecord, Recorded, StateRecord, TraceRow, TruthRecord,
+    EventRecord, FrameRecord, LoopStatsRecord, ObserverRecord, Recorded, StateRecord, TraceRow,
+    TruthRecord,
 };
 
 /// One channel of the file, from its summary section.
@@ -31,6 +32,8 @@ pub struct Recording {
     pub loop_stats: Vec<LoopStatsRecord>,
     pub events: Vec<EventRecord>,
     pub truths: Vec<TruthRecord>,
+    /// The bus frames the daemon received and sent, in the order recorded.
+    pub frames: Vec<FrameRecord>,
     /// Log time of each state message, ns (equal to its `t_ns`).
     pub state_log_times: Vec<u64>,
 }
@@ -109,10 +112,26 @@ pub fn read(path: &Path) -> Result<Recording, MonitorError> {
             n if n == ipc_types::TruthSample::SCHEMA_NAME => {
                 rec.truths.push(decode(path, topic, data)?)
             }
+            n if n == ipc_types::FrameSample::SCHEMA_NAME => {
+                rec.frames.push(decode(path, topic, data)?)
+            }
             _ => {}
         }
     }
     Ok(rec)
+}
+
+/// A recording's frames as a `candump -L` log on interface `iface`: one line per frame, each
+/// ending in a newline, in time order (frames of the same instant in their recorded order).
+pub fn candump(rec: &Recording, iface: &str) -> String {
+    let mut frames: Vec<&FrameRecord> = rec.frames.iter().collect();
+    frames.sort_by_key(|f| (f.t_ns, f.seq));
+    let mut out = String::with_capacity(frames.len() * 48);
+    for f in frames {
+        out.push_str(&f.candump_line(iface));
+        out.push('\n');
+    }
+    out
 }
 
 /// Trace rows for the figures, see [`records::trace_rows`].

@@ -1,5 +1,5 @@
 //! `balanced-log`'s recorder: every service of one instance prefix to MCAP (one channel per
-//! service, JSON with a JSON schema), optionally to CSV and to the Foxglove WebSocket server.
+//! service, the bus frames included, JSON with a JSON schema), optionally to CSV and to the Foxglove WebSocket server.
 //!
 //! Memory is bounded: the MCAP writer streams zstd-compressed chunks to the file, the CSV writer
 //! streams rows, and the only queue (state rows waiting for their observer sample) is capped.
@@ -17,7 +17,8 @@ use foxglove::{Context, McapWriterHandle, PartialMetadata, RawChannel, Schema};
 use iceoryx2::prelude::*;
 use ipc_types::services::Svc;
 use ipc_types::{
-    EventSample, LoopStatsSample, ObserverSample, ServiceNames, StateSample, TruthSample,
+    EventSample, FrameSample, LoopStatsSample, ObserverSample, ServiceNames, StateSample,
+    TruthSample,
 };
 use serde::Serialize;
 
@@ -295,6 +296,7 @@ pub struct Recording {
     loop_stats: Recorder<LoopStatsSample>,
     events: Recorder<EventSample>,
     truth: Recorder<TruthSample>,
+    frames: Recorder<FrameSample>,
 }
 
 impl Recording {
@@ -344,6 +346,7 @@ impl Recording {
             loop_stats: Recorder::new(&prefix),
             events: Recorder::new(&prefix),
             truth: Recorder::new(&prefix),
+            frames: Recorder::new(&prefix),
         })
     }
 
@@ -371,6 +374,9 @@ impl Recording {
         if self.truth.retry(node, names, ctx)? {
             attached.push(self.truth.summary.topic.clone());
         }
+        if self.frames.retry(node, names, ctx)? {
+            attached.push(self.frames.summary.topic.clone());
+        }
         Ok(attached)
     }
 
@@ -396,6 +402,7 @@ impl Recording {
         })?;
         n += self.loop_stats.drain(|_| {})?;
         n += self.events.drain(|_| {})?;
+        n += self.frames.drain(|_| {})?;
         let attached = self.attached();
         if let Some(c) = self.csv.as_mut() {
             c.flush(false, attached)?;
@@ -495,6 +502,7 @@ impl Recording {
                 self.loop_stats.summary.clone(),
                 self.events.summary.clone(),
                 self.truth.summary.clone(),
+                self.frames.summary.clone(),
             ],
             csv_rows,
         })

@@ -52,6 +52,17 @@ enum Cmd {
         /// The MCAP file written by balanced-log.
         file: PathBuf,
     },
+    /// Write a recording's bus frames as a `candump -L` log (canplayer, cantools).
+    ExportCandump {
+        /// The MCAP file written by balanced-log.
+        file: PathBuf,
+        /// Where to write the log (default: standard output).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Interface name written on every line.
+        #[arg(long, default_value = "can0")]
+        iface: String,
+    },
     /// Render the offline mode's figures from a recording.
     Plot {
         /// The MCAP file written by balanced-log.
@@ -70,6 +81,9 @@ fn main() -> ExitCode {
     let result = match &cli.command {
         Some(Cmd::Plot { file, out, title }) => plot(file, out, title.as_deref()),
         Some(Cmd::Info { file }) => info(file),
+        Some(Cmd::ExportCandump { file, out, iface }) => {
+            export_candump(file, out.as_deref(), iface)
+        }
         None => record(&cli),
     };
     match result {
@@ -90,6 +104,35 @@ fn plot(file: &std::path::Path, out: &std::path::Path, title: Option<&str>) -> R
     let written = readback::plot(file, out, &title)?;
     for path in written {
         println!("{}", path.display());
+    }
+    Ok(())
+}
+
+fn export_candump(
+    file: &std::path::Path,
+    out: Option<&std::path::Path>,
+    iface: &str,
+) -> Result<()> {
+    if iface.is_empty() || iface.contains(char::is_whitespace) {
+        bail!("--iface {iface:?}: an interface name has no spaces");
+    }
+    let rec = readback::read(file)?;
+    let log = readback::candump(&rec, iface);
+    match out {
+        Some(path) => {
+            std::fs::write(path, &log).with_context(|| format!("writing {}", path.display()))?;
+            eprintln!(
+                "balanced-log: {} frames to {}",
+                rec.frames.len(),
+                path.display()
+            );
+        }
+        None => {
+            use std::io::Write;
+            std::io::stdout()
+                .write_all(log.as_bytes())
+                .context("writing standard output")?;
+        }
     }
     Ok(())
 }
@@ -120,6 +163,10 @@ fn info(file: &std::path::Path) -> Result<()> {
         (
             "TruthSample",
             range(rec.truths.iter().map(|s| s.seq).collect()),
+        ),
+        (
+            "FrameSample",
+            range(rec.frames.iter().map(|s| s.seq).collect()),
         ),
     ];
     println!("{}", file.display());
