@@ -16,9 +16,9 @@ use iceoryx2::port::update_connections::UpdateConnections as _;
 use iceoryx2::prelude::*;
 use ipc_types::services::{create_command_service, create_topic, node};
 use ipc_types::{
-    histogram_bucket, Cause, CommandKind, CommandResponse, EventSample, FixedText, LatencySummary,
-    LoopStatsSample, Mode, ObserverSample, ServiceNames, StateSample, TruthSample,
-    HISTOGRAM_BUCKETS, HISTOGRAM_UPPER_NS,
+    histogram_bucket, Cause, CommandKind, CommandResponse, EventSample, FixedText, FrameDirection,
+    FrameSample, LatencySummary, LoopStatsSample, Mode, ObserverSample, ServiceNames, StateSample,
+    TruthSample, HISTOGRAM_BUCKETS, HISTOGRAM_UPPER_NS,
 };
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
@@ -134,6 +134,38 @@ fn state(k: u64, t_ns: u64) -> StateSample {
     }
 }
 
+/// Frames a period: four received (one with a 29-bit identifier, every tenth period one an RTR
+/// request), two sent.
+const FRAMES_PER_PERIOD: u64 = 6;
+
+fn frame(k: u64, j: u64, t_ns: u64) -> FrameSample {
+    let ids = [0x009, 0x029, 0x7A1, 0x18FF_0001, 0x00E, 0x02E];
+    let rtr = j == 2 && k.is_multiple_of(10);
+    let dlc = (j + 3).min(8) as u8;
+    let mut data = [0u8; 8];
+    if !rtr {
+        for (i, b) in data.iter_mut().take(dlc as usize).enumerate() {
+            *b = (k as u8).wrapping_add(i as u8 * 17);
+        }
+    }
+    FrameSample {
+        seq: FRAMES_PER_PERIOD * k + j,
+        t_ns: t_ns + j * 1_000,
+        period: k,
+        id: ids[j as usize],
+        direction: if j < 4 {
+            FrameDirection::Rx
+        } else {
+            FrameDirection::Tx
+        }
+        .code(),
+        extended: u8::from(j == 3),
+        rtr: u8::from(rtr),
+        dlc,
+        data,
+    }
+}
+
 fn d_hat(k: u64) -> [f64; 3] {
     [k as f64 * 1e-6, -0.5, 0.25]
 }
@@ -178,6 +210,8 @@ fn run_fixture(spec: FixtureSpec) {
     let observer_svc = create_topic::<ObserverSample>(&node, &names).expect("observer service");
     let stats_svc = create_topic::<LoopStatsSample>(&node, &names).expect("stats service");
     let events_svc = create_topic::<EventSample>(&node, &names).expect("events service");
+    let frames_svc = create_topic::<FrameSample>(&node, &names).expect("frames service");
+    let frames_pub = frames_svc.publisher_builder().create().expect("publisher");
     let state_pub = state_svc.publisher_builder().create().expect("publisher");
     let observer_pub = observer_svc
         .publisher_builder()
@@ -222,6 +256,7 @@ fn run_fixture(spec: FixtureSpec) {
                 observer_svc.dynamic_config().number_of_subscribers(),
                 stats_svc.dynamic_config().number_of_subscribers(),
                 events_svc.dynamic_config().number_of_subscribers(),
+                frames_svc.dynamic_config().number_of_subscribers(),
                 truth
                     .as_ref()
                     .map_or(0, |(svc, _)| svc.dynamic_config().number_of_subscribers()),
@@ -238,6 +273,7 @@ fn run_fixture(spec: FixtureSpec) {
     }
     say("publishing");
     let (mut n_state, mut n_obs, mut n_truth, mut n_stats, mut n_events) = (0, 0, 0, 0, 0);
+    let mut n_frames = 0;
     let t0 = Instant::now();
     let mut k = 0u64;
     while spec.count == 0 || k < spec.count {
@@ -258,6 +294,10 @@ fn run_fixture(spec: FixtureSpec) {
         }
         state_pub.send_copy(state(k, t)).expect("send state");
         n_state += 1;
+        for j in 0..FRAMES_PER_PERIOD {
+            frames_pub.send_copy(frame(k, j, t)).expect("send frame");
+            n_frames += 1;
+        }
         let o = ObserverSample {
             seq: k,
             t_ns: t,
@@ -305,7 +345,7 @@ fn run_fixture(spec: FixtureSpec) {
         }
     }
     say(&format!(
-        "done state={n_state} observer={n_obs} truth={n_truth} loop_stats={n_stats} events={n_events}"
+        "done state={n_state} observer={n_obs} truth={n_truth} loop_stats={n_stats} events={n_events} frames={n_frames}"
     ));
     if spec.exit_when_done {
         return;
@@ -459,6 +499,10 @@ fn logger(prefix: &str, out: &Path, extra: &[&str]) -> Proc {
 }
 
 /// Parses `fixture: done state=N observer=N ...` into (name, N) pairs.
+fn hex(bytes: &[u8]) -> String {
+    bytes.iter().map(|b| format!("{b:02X}")).collect()
+}
+
 fn done_counts(line: &str) -> Vec<(String, u64)> {
     line.split_once("fixture: done ")
         .map_or("", |(_, rest)| rest)
@@ -485,6 +529,7 @@ fn check_recording(path: &Path, prefix: &str, expected: &[(String, u64)]) {
         ("loop_stats", "balanced.LoopStatsSample.v1"),
         ("events", "balanced.EventSample.v1"),
         ("sim/truth", "balanced.TruthSample.v1"),
+        ("frames", "balanced.FrameSample.v1"),
     ];
     assert_eq!(rec.channels.len(), wanted.len(), "{:#?}", rec.channels);
     for (service, schema) in wanted {
@@ -511,6 +556,7 @@ fn check_recording(path: &Path, prefix: &str, expected: &[(String, u64)]) {
         ("loop_stats", rec.loop_stats.len()),
         ("events", rec.events.len()),
         ("truth", rec.truths.len()),
+        ("frames", rec.frames.len()),
     ];
     for (key, n) in lens {
         if let Some((_, want)) = expected.iter().find(|(k, _)| k == key) {
@@ -528,6 +574,15 @@ fn check_recording(path: &Path, prefix: &str, expected: &[(String, u64)]) {
     seqs(rec.truths.iter().map(|s| s.seq).collect());
     seqs(rec.loop_stats.iter().map(|s| s.seq).collect());
     seqs(rec.events.iter().map(|s| s.seq).collect());
+    seqs(rec.frames.iter().map(|s| s.seq).collect());
+    for f in &rec.frames {
+        let k = f.period;
+        let j = f.seq - FRAMES_PER_PERIOD * k;
+        assert_eq!(
+            *f,
+            records::FrameRecord::from(&frame(k, j, f.t_ns - j * 1_000))
+        );
+    }
     for (s, log_time) in rec.states.iter().zip(&rec.state_log_times) {
         assert_eq!(s.t_ns, *log_time);
     }
@@ -709,7 +764,48 @@ fn log_records_everything_until_sigint() {
     assert!(printed.contains("stopped (signal)"), "{printed}");
     let expected = done_counts(&done);
     assert_eq!(expected[0], ("state".to_string(), 1000));
+    assert_eq!(expected[5], ("frames".to_string(), 6000));
     check_recording(&out, &p, &expected);
+
+    // export-candump: every frame, in time order, as candump -L writes it.
+    let dump = dir.join("run.log");
+    let export = Command::new(LOG)
+        .arg("export-candump")
+        .arg(&out)
+        .args(["--iface", "vcan1", "--out"])
+        .arg(&dump)
+        .output()
+        .expect("export-candump");
+    assert!(
+        export.status.success(),
+        "{}",
+        String::from_utf8_lossy(&export.stderr)
+    );
+    let text = std::fs::read_to_string(&dump).expect("candump log");
+    let lines: Vec<&str> = text.lines().collect();
+    assert_eq!(lines.len(), 6000);
+    for (i, line) in lines.iter().enumerate() {
+        let (k, j) = (i as u64 / FRAMES_PER_PERIOD, i as u64 % FRAMES_PER_PERIOD);
+        let parsed: records::CandumpLine = line.parse().expect("a candump -L line");
+        let f = frame(k, j, 0);
+        assert_eq!(parsed.iface, "vcan1");
+        assert_eq!(
+            (parsed.id, parsed.extended, parsed.rtr),
+            (f.id, f.extended == 1, f.rtr == 1),
+            "{line}"
+        );
+        let (_, body) = line.rsplit_once(' ').expect("frame field");
+        let want = match (j, f.rtr == 1) {
+            (_, true) => format!("7A1#R{}", f.dlc),
+            (3, _) => format!("18FF0001#{}", hex(&f.data[..f.dlc as usize])),
+            _ => format!("{:03X}#{}", f.id, hex(&f.data[..f.dlc as usize])),
+        };
+        assert_eq!(body, want);
+        if i > 0 {
+            let prev: records::CandumpLine = lines[i - 1].parse().expect("line");
+            assert!(parsed.t_us >= prev.t_us, "time order at line {i}");
+        }
+    }
 
     // The CSV: one row per state sample, joined with the observer of the same period and truth.
     let mut reader = csv::Reader::from_path(&csv).expect("csv");
