@@ -137,7 +137,7 @@ fn frames_service_is_sized_for_a_logger_between_drains() {
     assert_eq!(<FrameSample as Topic>::BUFFER, FRAME_SUBSCRIBER_BUFFER);
     assert_eq!(<StateSample as Topic>::BUFFER, SUBSCRIBER_BUFFER);
     // 1 kHz, 6 frames a period: more than 100 ms between two drains.
-    assert!(FRAME_SUBSCRIBER_BUFFER / 6 > 100);
+    const { assert!(FRAME_SUBSCRIBER_BUFFER / 6 > 100) };
 }
 
 #[test]
