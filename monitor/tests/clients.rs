@@ -150,7 +150,8 @@ fn frame(k: u64, j: u64, t_ns: u64) -> FrameSample {
     }
     FrameSample {
         seq: FRAMES_PER_PERIOD * k + j,
-        t_ns: t_ns + j * 1_000,
+        // 1 ns apart: the next period's first frame is always later (a publication between).
+        t_ns: t_ns + j,
         period: k,
         id: ids[j as usize],
         direction: if j < 4 {
@@ -578,10 +579,7 @@ fn check_recording(path: &Path, prefix: &str, expected: &[(String, u64)]) {
     for f in &rec.frames {
         let k = f.period;
         let j = f.seq - FRAMES_PER_PERIOD * k;
-        assert_eq!(
-            *f,
-            records::FrameRecord::from(&frame(k, j, f.t_ns - j * 1_000))
-        );
+        assert_eq!(*f, records::FrameRecord::from(&frame(k, j, f.t_ns - j)));
     }
     for (s, log_time) in rec.states.iter().zip(&rec.state_log_times) {
         assert_eq!(s.t_ns, *log_time);
