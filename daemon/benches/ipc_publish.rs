@@ -1,5 +1,6 @@
-//! One state sample on its way out of the daemon: the real-time side's push into the ring
-//! ([`RingSink`]), and one iceoryx2 publication (loan, write, send) as the publisher thread makes
+//! One state sample and one bus frame on their way out of the daemon: the real-time side's push
+//! into the ring ([`RingSink`]; for a frame, with its conversion from the CAN frame), and one
+//! iceoryx2 publication (loan, write, send) as the publisher thread makes
 //! it, with a subscriber attached.
 //!
 //! `cargo bench -p daemon --bench ipc_publish`
@@ -9,9 +10,10 @@ use std::time::{Duration, Instant};
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use daemon::control_loop::Sink;
-use daemon::ipc::{publisher, publishing, RING_CAPACITY};
+use daemon::ipc::{frame_sample, publisher, publishing, FRAME_RING_CAPACITY, RING_CAPACITY};
+use drivers::{CanFrame, CanId};
 use ipc_types::services::{node, subscribe};
-use ipc_types::{ServiceNames, StateSample};
+use ipc_types::{FrameDirection, FrameSample, ServiceNames, StateSample};
 
 fn bench(c: &mut Criterion) {
     let pid = std::process::id();
@@ -43,6 +45,37 @@ fn bench(c: &mut Criterion) {
         })
     });
     assert_eq!(sink.lost, 0, "the ring overflowed: the figure is wrong");
+
+    // A frame as the cycle hands it: converted from the CAN frame, pushed into its ring.
+    let _frames = subscribe::<FrameSample>(&monitor, &names).unwrap();
+    let torque = CanFrame::new_data(CanId::Standard(0x00E), &[0, 0, 0x80, 0x3F]).unwrap();
+    let mut frame_seq = 0u64;
+    c.bench_function("ring_push_frame", |b| {
+        b.iter_custom(|iters| {
+            let mut timed = Duration::ZERO;
+            let mut left = iters;
+            while left > 0 {
+                let batch = left.min(FRAME_RING_CAPACITY as u64 / 2);
+                let start = Instant::now();
+                for _ in 0..batch {
+                    frame_seq += 1;
+                    let f = frame_sample(
+                        frame_seq,
+                        frame_seq,
+                        frame_seq / 6,
+                        FrameDirection::Tx,
+                        black_box(&torque),
+                    );
+                    sink.frame(black_box(&f));
+                }
+                timed += start.elapsed();
+                publishers.pump(|_| {});
+                left -= batch;
+            }
+            timed
+        })
+    });
+    assert_eq!(sink.frame_drops.get(), 0, "the frame ring overflowed");
 
     // One publication on iceoryx2. The subscriber is drained now and then; its buffer
     // overflowing would only recycle its oldest samples.
