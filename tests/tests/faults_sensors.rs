@@ -3,8 +3,9 @@
 //! daemon does (the fault and its cause, no re-arming by itself, a clean restart) and what the
 //! robot feels (the simulator's true wheel torques), and prints the figure it measures.
 //!
-//! Timing bounds are generous (docs/realtime.md, "The machines the tests run on": they stall for up to ≈ 10 ms): the lower
-//! bounds follow from the configured thresholds, the upper ones are far above them. The cases
+//! Timing bounds are generous (docs/realtime.md, "The machines the tests run on": they stall
+//! for up to ≈ 10 ms, at times far longer): the lower bounds follow from the configured
+//! thresholds, the upper ones are far above them. The cases
 //! run one at a time, so that one case's load does not stall another's figures.
 
 use std::sync::Mutex;
@@ -258,7 +259,13 @@ fn a_killed_simulator_faults_the_daemon_which_rearms_only_when_told() {
 #[test]
 fn a_killed_daemon_is_stopped_by_the_drive_watchdog_and_restarts_cleanly() {
     let _serial = serial();
-    let mut sys = System::start("daemon-kill", None, "circle", &[], &[]);
+    // This case is about the drives' own watchdog, not the daemon's staleness check: the limit
+    // at its bound, so that a host stall before the kill is not taken for a silent sensor.
+    let stale_at_bound = (
+        "sensor_stale_min_ms = 50.0",
+        "sensor_stale_min_ms = 100.0".to_string(),
+    );
+    let mut sys = System::start("daemon-kill", None, "circle", &[stale_at_bound], &[]);
     let collector = Collector::start(&sys.name, Duration::from_secs(20));
     assert!(
         collector.wait_for_mode(Mode::Running, Duration::from_secs(20)),
