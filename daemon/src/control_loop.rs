@@ -191,7 +191,9 @@ impl<B: CanBus> ControlLoop<B> {
                 Err(_) => break,
             };
             self.stats.counters.frames_in += 1;
-            self.hand_frame(FrameDirection::Rx, &frame, clock.now(), sink);
+            // One clock read per frame: the log's receive time and a sensor's arrival time.
+            let taken_ns = clock.now();
+            self.hand_frame(FrameDirection::Rx, &frame, taken_ns, sink);
             let message = match Message::decode(&frame, &self.setup.nodes) {
                 Ok(m) => m,
                 Err(_) => {
@@ -212,12 +214,12 @@ impl<B: CanBus> ControlLoop<B> {
                     s.theta = pitch_rad as f64;
                     s.theta_dot = pitch_rate_rad_s as f64;
                     s.last_ns[0] = Some(now);
-                    last_sensor = Some(clock.now());
+                    last_sensor = Some(taken_ns);
                 }
                 Message::ImuYaw { yaw_rate_rad_s, .. } => {
                     s.yaw_rate = yaw_rate_rad_s as f64;
                     s.last_ns[1] = Some(now);
-                    last_sensor = Some(clock.now());
+                    last_sensor = Some(taken_ns);
                 }
                 Message::EncoderEstimates {
                     node,
@@ -232,7 +234,7 @@ impl<B: CanBus> ControlLoop<B> {
                             rate_rad_s: drive.motor_vel_to_wheel_rad_s(vel_turns_s) as f64,
                         };
                         s.last_ns[2 + i] = Some(now);
-                        last_sensor = Some(clock.now());
+                        last_sensor = Some(taken_ns);
                     }
                 }
                 Message::Heartbeat {
