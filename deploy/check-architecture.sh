@@ -30,6 +30,8 @@ forbid monitor plant-sim sim control settings
 # Drawing and the record shapes know the payloads, not the simulator or the controller.
 forbid figures sim plant-sim control monitor
 forbid records sim plant-sim control figures monitor
+# The replay runs the daemon's loop on a recording, not the simulator.
+forbid replay sim plant-sim demo rand rand_chacha rand_distr
 
 python3 deploy/check-workspace.py || fail=1
 

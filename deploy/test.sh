@@ -34,6 +34,10 @@ cargo clippy --workspace --all-targets --release --locked -- -D warnings
 echo "== architecture (crate graph, workspace manifests, file sizes, cargo doc)"
 bash deploy/check-architecture.sh
 
+echo "== cargo build (every binary: the end-to-end tests run other packages' programs)"
+# cargo test builds only the binaries of the packages that have tests of their own.
+cargo build --workspace --release --locked --bins
+
 echo "== cargo test"
 cargo test --workspace --release --locked
 

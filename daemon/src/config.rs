@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use control::gaincheck::{self, GainReport};
 use control::{ControlConfig, Model, Profile};
 use drivers::{NodeMap, WheelDrive};
-use settings::{ConfigError, ConfigFile, DaemonSections};
+use settings::{ConfigError, ConfigFile, DaemonSections, Sources};
 use thiserror::Error;
 
 pub mod bounds;
@@ -39,6 +39,9 @@ pub struct DaemonConfig {
     /// The gain check's report (stable: `load` refuses anything else).
     pub gain_report: GainReport,
     pub bus_load: BusLoad,
+    /// Every file read, as read: published at start so that a recording can be replayed with
+    /// this configuration.
+    pub sources: Sources,
 }
 
 /// Why a configuration may not be run. `check-config` and `run` exit 2 on each.
@@ -71,9 +74,27 @@ impl DaemonConfig {
     /// the daemon has, so that what `check-config` accepts `run` runs, and what one refuses the
     /// other refuses with the same words.
     pub fn load(path: &Path) -> Result<Self, LoadError> {
-        let text = settings::read(path)?;
+        let recorder = settings::Recorder::default();
+        let mut cfg = Self::load_with(path, &|p| recorder.read(p))?;
+        cfg.sources = recorder.into_sources();
+        Ok(cfg)
+    }
+
+    /// The configuration a recording kept (its files as they were read), with every check
+    /// [`DaemonConfig::load`] runs.
+    pub fn from_sources(sources: &Sources) -> Result<Self, LoadError> {
+        let mut cfg = Self::load_with(sources.main(), &|p| sources.read(p))?;
+        cfg.sources = sources.clone();
+        Ok(cfg)
+    }
+
+    fn load_with(
+        path: &Path,
+        read: &dyn Fn(&Path) -> Result<String, ConfigError>,
+    ) -> Result<Self, LoadError> {
+        let text = read(path)?;
         let document = ConfigFile::parse(path, &text)?;
-        let control = document.control(settings::read)?;
+        let control = document.control(read)?;
         let file = document.daemon()?;
         within("rate_hz", control.rate_hz, bounds::RATE_HZ, "Hz")?;
         validate_fields(&file, &control)?;
@@ -90,7 +111,7 @@ impl DaemonConfig {
                 &file.drives,
             )?,
         ];
-        let profile = profile(path, &file.reference)?;
+        let profile = profile(path, &file.reference, read)?;
         let gain_report =
             gaincheck::check(&Model::new(control.robot), &control.gains, control.period());
         if !gain_report.is_stable() {
@@ -115,6 +136,7 @@ impl DaemonConfig {
             profile,
             gain_report,
             bus_load,
+            sources: Sources::default(),
         })
     }
 

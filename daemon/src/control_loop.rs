@@ -11,7 +11,7 @@ use drivers::{
     AxisState, BusState, CanBus, ControlMode, InputMode, Message, NodeMap, SendError, Wheel,
     WheelDrive,
 };
-use ipc_types::{Cause, EventSample, FrameDirection, Mode, ObserverSample, StateSample};
+use ipc_types::{Cause, EventSample, FrameDirection, LoopInput, Mode, ObserverSample, StateSample};
 
 use crate::ipc::{frame_sample, measured_state, record_control};
 use crate::loop_stats::LoopStats;
@@ -128,6 +128,16 @@ fn foreign_frame(m: &Message, can_id: u16) -> Option<ForeignFrame> {
     })
 }
 
+/// Whether `m` is a sensor reading the loop uses (the IMU's pitch and yaw frames, a wheel
+/// encoder of ours): its arrival starts the sensor-to-actuation time.
+pub fn is_sensor_reading(m: &Message, nodes: &NodeMap) -> bool {
+    match m {
+        Message::ImuPitch { .. } | Message::ImuYaw { .. } => true,
+        Message::EncoderEstimates { node, .. } => nodes.wheel(*node).is_some(),
+        _ => false,
+    }
+}
+
 fn wheel_index(w: Wheel) -> usize {
     match w {
         Wheel::Right => 0,
@@ -205,6 +215,9 @@ impl<B: CanBus> ControlLoop<B> {
                 foreign = Some(f);
                 continue;
             }
+            if is_sensor_reading(&message, &self.setup.nodes) {
+                last_sensor = Some(taken_ns);
+            }
             let s = &mut self.sensors;
             match message {
                 Message::ImuPitch {
@@ -214,12 +227,10 @@ impl<B: CanBus> ControlLoop<B> {
                     s.theta = pitch_rad as f64;
                     s.theta_dot = pitch_rate_rad_s as f64;
                     s.last_ns[0] = Some(now);
-                    last_sensor = Some(taken_ns);
                 }
                 Message::ImuYaw { yaw_rate_rad_s, .. } => {
                     s.yaw_rate = yaw_rate_rad_s as f64;
                     s.last_ns[1] = Some(now);
-                    last_sensor = Some(taken_ns);
                 }
                 Message::EncoderEstimates {
                     node,
@@ -234,7 +245,6 @@ impl<B: CanBus> ControlLoop<B> {
                             rate_rad_s: drive.motor_vel_to_wheel_rad_s(vel_turns_s) as f64,
                         };
                         s.last_ns[2 + i] = Some(now);
-                        last_sensor = Some(taken_ns);
                     }
                 }
                 Message::Heartbeat {
@@ -383,6 +393,20 @@ impl<B: CanBus> ControlLoop<B> {
         let now = tick.woke_ns;
         self.stats.record_tick(tick);
         let (last_sensor, foreign) = self.drain(now, clock, sink);
+        let (input_kind, input_v, input_omega) = match input {
+            None => (LoopInput::None, 0.0, 0.0),
+            Some(Input::Request(r)) => (
+                match r {
+                    Request::Arm => LoopInput::Arm,
+                    Request::Disarm => LoopInput::Disarm,
+                    Request::EStop => LoopInput::EStop,
+                    Request::Stop => LoopInput::Stop,
+                },
+                0.0,
+                0.0,
+            ),
+            Some(Input::SetVelocity { v, omega }) => (LoopInput::SetVelocity, v, omega),
+        };
 
         let request = match input {
             Some(Input::Request(r)) => Some(r),
@@ -420,14 +444,16 @@ impl<B: CanBus> ControlLoop<B> {
         ]
         .iter()
         .all(|x| x.is_finite());
+        let bus_off = self.bus.state() == BusState::BusOff;
+        let bus_errors = self.bus_errors_since_last();
         let observation = Observation {
             now_ns: now,
             sensor_last_ns: s.last_ns,
             drives: self.drives,
             theta: s.theta,
             measurement_finite: finite,
-            bus_off: self.bus.state() == BusState::BusOff,
-            bus_errors: self.bus_errors_since_last(),
+            bus_off,
+            bus_errors,
             request,
             foreign,
         };
@@ -446,7 +472,13 @@ impl<B: CanBus> ControlLoop<B> {
             self.stats.counters.stale_sensor_events += 1;
         }
 
+        // What the period was handed besides the frames, so that a replay can hand it again.
         let mut sample = measured_state(self.seq, now, &m);
+        sample.input = input_kind.code();
+        sample.input_v = input_v;
+        sample.input_omega = input_omega;
+        sample.bus_off = u8::from(bus_off);
+        sample.bus_errors = u16::try_from(bus_errors).unwrap_or(u16::MAX);
         let mut observer = ObserverSample {
             seq: self.seq,
             t_ns: now,

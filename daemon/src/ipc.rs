@@ -126,6 +126,21 @@ pub fn frame_sample(
     }
 }
 
+/// The frame a [`FrameSample`] holds (the inverse of [`frame_sample`]), for a replay.
+pub fn frame_of(sample: &FrameSample) -> Result<CanFrame, drivers::FrameError> {
+    let id = if sample.extended != 0 {
+        drivers::CanId::extended(sample.id)?
+    } else {
+        drivers::CanId::standard(u16::try_from(sample.id).unwrap_or(u16::MAX))?
+    };
+    if sample.rtr != 0 {
+        CanFrame::new_remote(id, sample.dlc)
+    } else {
+        let len = usize::from(sample.dlc.min(8));
+        CanFrame::new_data(id, &sample.data[..len])
+    }
+}
+
 /// Frames dropped because the frame ring was full, shared by the loop's side (which counts)
 /// and the publisher thread (which reports the count when it stops).
 #[derive(Debug, Clone, Default)]

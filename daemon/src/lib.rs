@@ -5,6 +5,7 @@
 
 pub mod command_server;
 pub mod config;
+pub mod config_topic;
 pub mod control_loop;
 pub mod control_thread;
 pub mod ipc;

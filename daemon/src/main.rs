@@ -31,6 +31,30 @@ enum Command {
         /// The configuration file (e.g. deploy/config/paper.toml).
         file: PathBuf,
     },
+    /// Replay a recording through the control loop: `balanced-replay`, installed beside
+    /// `balanced` (see `balanced-replay --help`).
+    #[command(disable_help_flag = true)]
+    Replay {
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
+        args: Vec<std::ffi::OsString>,
+    },
+}
+
+/// `balanced replay ARGS`: runs `balanced-replay ARGS` from the folder of this executable, or
+/// from PATH. The replay lives in its own program so that the daemon links no MCAP reader.
+fn replay(args: Vec<std::ffi::OsString>) -> ExitCode {
+    use std::os::unix::process::CommandExt;
+    let beside = std::env::current_exe()
+        .ok()
+        .and_then(|exe| exe.parent().map(|dir| dir.join("balanced-replay")))
+        .filter(|p| p.is_file());
+    let program = beside.unwrap_or_else(|| PathBuf::from("balanced-replay"));
+    let e = std::process::Command::new(&program).args(args).exec();
+    eprintln!(
+        "error: balanced replay runs {}: {e} (install balanced-replay beside balanced)",
+        program.display()
+    );
+    ExitCode::from(EXIT_BAD_CONFIG)
 }
 
 /// Exit code for a configuration that must not be run.
@@ -130,5 +154,6 @@ fn main() -> ExitCode {
     match Cli::parse().command {
         Command::CheckConfig { file } => check_config(&file),
         Command::Run { config, bus } => run(&config, bus),
+        Command::Replay { args } => replay(args),
     }
 }

@@ -20,6 +20,7 @@ use thiserror::Error;
 
 use crate::command_server::{CommandServer, CommandServerError};
 use crate::config::DaemonConfig;
+use crate::config_topic::ConfigPublisher;
 use crate::control_loop::{Input, LoopSetup};
 use crate::control_thread::{ControlThread, ControlThreadError, LoopParts};
 use crate::ipc::{publisher, publishing, LoopStatus};
@@ -99,6 +100,26 @@ pub fn loop_setup(cfg: &DaemonConfig) -> LoopSetup {
     }
 }
 
+/// Waits up to `wait` for a subscriber on the frames service (a recorder); true when one came.
+fn wait_for_recorder(
+    node: &iceoryx2::node::Node<ipc_types::Svc>,
+    names: &ServiceNames,
+    wait: Duration,
+) -> Result<bool, IpcError> {
+    use iceoryx2::service::port_factory::PortFactory;
+    let frames = ipc_types::services::create_topic::<ipc_types::FrameSample>(node, names)?;
+    let until = std::time::Instant::now() + wait;
+    loop {
+        if frames.dynamic_config().number_of_subscribers() > 0 {
+            return Ok(true);
+        }
+        if std::time::Instant::now() >= until {
+            return Ok(false);
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
 /// How often the supervisor looks at commands, statistics, the watchdog and the control thread.
 const SUPERVISION_PERIOD: Duration = Duration::from_millis(10);
 
@@ -117,10 +138,24 @@ pub fn run(cfg: DaemonConfig, bus_override: Option<BusSpec>) -> Result<(), RunEr
     let names = ServiceNames::new(&cfg.sections.ipc.prefix)?;
     let ipc_node = node(&format!("balanced-daemon-{}", std::process::id()))?;
     let (sink, publishers) = publishing(&ipc_node, &names)?;
+    // Before the loop's first period, so that a recording from the start has it.
+    let config_topic = ConfigPublisher::publish(&ipc_node, &names, &cfg.sources)?;
     let stats_port = publisher::<LoopStatsSample>(&ipc_node, &names)?;
     let (input_tx, input_rx) = sync_channel::<Input>(16);
     let commands = CommandServer::start(&ipc_node, &names, input_tx)?;
     let signals = StopSignals::install()?;
+
+    let recorder_wait = Duration::from_secs_f64(cfg.sections.ipc.recorder_wait_ms * 1e-3);
+    if !recorder_wait.is_zero() {
+        if wait_for_recorder(&ipc_node, &names, recorder_wait)? {
+            tracing::info!("a recorder is attached: the recording starts at period 0");
+        } else {
+            tracing::warn!(
+                wait_ms = cfg.sections.ipc.recorder_wait_ms,
+                "no recorder attached within ipc.recorder_wait_ms: starting without"
+            );
+        }
+    }
 
     let status = Arc::new(LoopStatus::new(setup.thresholds.foreign_quiet_ns));
     let (stats_writer, stats_reader) = stats_handoff(&LoopStats::new(setup.period_ns));
@@ -144,6 +179,7 @@ pub fn run(cfg: DaemonConfig, bus_override: Option<BusSpec>) -> Result<(), RunEr
         rate_hz = control.rate_hz,
         surface = control.gains.surface.name(),
         prefix = names.prefix(),
+        config_sha256 = %cfg.sources.sha256(),
         "balanced running"
     );
     let mut watchdog = Watchdog::start();
@@ -157,6 +193,7 @@ pub fn run(cfg: DaemonConfig, bus_override: Option<BusSpec>) -> Result<(), RunEr
     loop {
         std::thread::sleep(SUPERVISION_PERIOD);
         commands.serve(&status, clock.now(), &cfg.sections.reference);
+        config_topic.refresh();
         // The watchdog is fed only while the loop makes progress, so a stuck loop is restarted.
         watchdog.tick(stats.tick(clock.now()).cycles);
         if control_thread.is_finished() {

@@ -184,6 +184,10 @@ fn run(args: Cli) -> Result<()> {
             ("prefix = \"balanced\"", &prefix_line),
             (CIRCLE, reference),
             ("arm_on_start = true", "arm_on_start = false"),
+            (
+                "stats_interval_ms = 200.0",
+                "stats_interval_ms = 200.0\nrecorder_wait_ms = 10000.0",
+            ),
         ],
     )?;
     let sim_cfg = write_config(
@@ -240,16 +244,8 @@ fn run(args: Cli) -> Result<()> {
         &["run", "--config", path_str(&daemon_cfg)?, "--bus", &bus],
         out.join("daemon.log"),
     )?;
-    // The loop publishes a state every period from its first one on.
-    let mut states = None;
-    wait_for(
-        "the daemon's first state",
-        &stop,
-        &mut [&mut sim, &mut daemon],
-        || sample_arrived::<StateSample>(&me, &names, &mut states),
-    )?;
-    let states = states.context("the daemon's state subscription")?;
-
+    // The daemon waits for a recorder before its first period (ipc.recorder_wait_ms), so
+    // that the log holds the run from period 0 and replays.
     let mut logger = Managed::spawn(
         "balanced-log",
         &logger_exe,
@@ -263,6 +259,16 @@ fn run(args: Cli) -> Result<()> {
         ],
         out.join("log.log"),
     )?;
+    // The loop publishes a state every period from its first one on.
+    let mut states = None;
+    wait_for(
+        "the daemon's first state",
+        &stop,
+        &mut [&mut sim, &mut daemon, &mut logger],
+        || sample_arrived::<StateSample>(&me, &names, &mut states),
+    )?;
+    let states = states.context("the daemon's state subscription")?;
+
     let logger_log = logger.log.clone();
     wait_for(
         "the logger to attach to every topic",

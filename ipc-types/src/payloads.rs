@@ -126,6 +126,21 @@ wire_enum! {
 }
 
 wire_enum! {
+    /// What the control loop was handed in a period besides the bus: an accepted command, or
+    /// the stop request of SIGTERM/SIGINT (recorded so that a replay hands it again).
+    LoopInput: "loop input" {
+        None = 0,
+        Arm = 1,
+        Disarm = 2,
+        EStop = 3,
+        /// Track ([`StateSample::input_v`], [`StateSample::input_omega`]) from now on.
+        SetVelocity = 4,
+        /// SIGTERM or SIGINT.
+        Stop = 5,
+    }
+}
+
+wire_enum! {
     /// Which way a CAN frame went, seen from the daemon.
     FrameDirection: "frame direction" {
         /// Taken off the bus by the control loop.
@@ -138,7 +153,7 @@ wire_enum! {
 /// Robot state and controller internals, once per control period.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("balanced::StateSample.v2")]
+#[type_name("balanced::StateSample.v3")]
 pub struct StateSample {
     /// Control period counter since the daemon started.
     pub seq: u64,
@@ -150,7 +165,14 @@ pub struct StateSample {
     pub cause: u8,
     /// 1 when a wheel torque hit its limit this period.
     pub saturated: u8,
-    pub reserved: [u8; 5],
+    /// [`LoopInput`] code of what the loop was handed this period.
+    pub input: u8,
+    /// 1 when the CAN controller was bus-off this period.
+    pub bus_off: u8,
+    pub reserved: [u8; 1],
+    /// Bus errors counted since the previous period (the bus back-end's and failed sends),
+    /// saturating.
+    pub bus_errors: u16,
     /// Time since the reference started, s.
     pub t_ref: f64,
     /// Odometry pose and measured velocities.
@@ -193,6 +215,10 @@ pub struct StateSample {
     pub sense_to_act_ns: u32,
     /// Deadlines the timer skipped before this period (a stall or an overrun).
     pub missed_periods: u32,
+    /// The velocity of a [`LoopInput::SetVelocity`] input this period (v_r m/s, ω_r rad/s);
+    /// 0 otherwise.
+    pub input_v: f64,
+    pub input_omega: f64,
 }
 
 /// [`StateSample::sense_to_act_ns`] of a period without a sensor frame.

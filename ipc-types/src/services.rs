@@ -116,6 +116,11 @@ impl ServiceNames {
     pub fn command(&self) -> String {
         format!("{}/command", self.prefix)
     }
+    /// Daemon: its configuration's files as read (`settings::Sources` as TOML), once at start,
+    /// kept as history for a logger that attaches later.
+    pub fn config(&self) -> String {
+        format!("{}/config", self.prefix)
+    }
     /// Simulator: [`TruthSample`].
     pub fn truth(&self) -> String {
         format!("{}/sim/truth", self.prefix)
@@ -286,6 +291,39 @@ pub fn open_command_service(
     let name = names.command();
     node.service_builder(&service_name(&name)?)
         .request_response::<CommandRequest, CommandResponse>()
+        .open()
+        .map_err(|e| open_error(&name, names, format!("{e:?}")))
+}
+
+/// The configuration service: a byte slice (UTF-8 TOML), one sample kept as history.
+pub type ConfigFactory = publish_subscribe::PortFactory<Svc, [u8], ()>;
+
+/// The configuration service, created if it does not exist (the daemon).
+pub fn create_config_service(
+    node: &Node<Svc>,
+    names: &ServiceNames,
+) -> Result<ConfigFactory, IpcError> {
+    let name = names.config();
+    node.service_builder(&service_name(&name)?)
+        .publish_subscribe::<[u8]>()
+        .max_subscribers(MAX_SUBSCRIBERS)
+        .max_publishers(1)
+        .max_nodes(MAX_NODES)
+        .history_size(1)
+        .subscriber_max_buffer_size(1)
+        .enable_safe_overflow(true)
+        .open_or_create()
+        .map_err(|e| open_error(&name, names, format!("{e:?}")))
+}
+
+/// The existing configuration service (clients).
+pub fn open_config_service(
+    node: &Node<Svc>,
+    names: &ServiceNames,
+) -> Result<ConfigFactory, IpcError> {
+    let name = names.config();
+    node.service_builder(&service_name(&name)?)
+        .publish_subscribe::<[u8]>()
         .open()
         .map_err(|e| open_error(&name, names, format!("{e:?}")))
 }

@@ -13,13 +13,16 @@ fn type_name<T: ZeroCopySend>() -> &'static str {
 
 #[test]
 fn state_sample_layout() {
-    assert_eq!(size_of::<StateSample>(), 248);
+    assert_eq!(size_of::<StateSample>(), 264);
     assert_eq!(align_of::<StateSample>(), 8);
     assert_eq!(offset_of!(StateSample, seq), 0);
     assert_eq!(offset_of!(StateSample, t_ns), 8);
     assert_eq!(offset_of!(StateSample, mode), 16);
     assert_eq!(offset_of!(StateSample, cause), 17);
     assert_eq!(offset_of!(StateSample, saturated), 18);
+    assert_eq!(offset_of!(StateSample, input), 19);
+    assert_eq!(offset_of!(StateSample, bus_off), 20);
+    assert_eq!(offset_of!(StateSample, bus_errors), 22);
     assert_eq!(offset_of!(StateSample, t_ref), 24);
     assert_eq!(offset_of!(StateSample, x_world), 32);
     assert_eq!(offset_of!(StateSample, theta), 64);
@@ -34,7 +37,9 @@ fn state_sample_layout() {
     assert_eq!(offset_of!(StateSample, compute_ns), 236);
     assert_eq!(offset_of!(StateSample, sense_to_act_ns), 240);
     assert_eq!(offset_of!(StateSample, missed_periods), 244);
-    assert_eq!(type_name::<StateSample>(), "balanced::StateSample.v2");
+    assert_eq!(offset_of!(StateSample, input_v), 248);
+    assert_eq!(offset_of!(StateSample, input_omega), 256);
+    assert_eq!(type_name::<StateSample>(), "balanced::StateSample.v3");
 }
 
 #[test]

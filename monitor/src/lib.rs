@@ -7,7 +7,9 @@
 //! the daemon's loop.
 
 pub mod command;
+pub mod config_tap;
 pub mod live;
+pub mod mcap_out;
 pub mod readback;
 pub mod recorder;
 pub mod tap;

@@ -6,6 +6,7 @@ use std::path::{Path, PathBuf};
 use serde::de::DeserializeOwned;
 use serde::Serialize;
 
+use crate::config_tap::CONFIG_ATTACHMENT;
 use crate::MonitorError;
 use records::{
     EventRecord, FrameRecord, LoopStatsRecord, ObserverRecord, Recorded, StateRecord, TraceRow,
@@ -36,6 +37,10 @@ pub struct Recording {
     pub frames: Vec<FrameRecord>,
     /// Log time of each state message, ns (equal to its `t_ns`).
     pub state_log_times: Vec<u64>,
+    /// The daemon's configuration (its files as TOML, `settings::Sources`), when recorded.
+    pub config: Option<String>,
+    /// Why [`read_partial`] stopped before the file's end; `None` for a whole file.
+    pub cut_short: Option<String>,
 }
 
 fn decode<T: DeserializeOwned>(path: &Path, topic: &str, data: &[u8]) -> Result<T, MonitorError> {
@@ -56,10 +61,7 @@ fn mcap_err(path: &Path, e: mcap::McapError) -> MonitorError {
 /// Reads and decodes the whole file. It must be a finished MCAP (with its summary section):
 /// a recording cut short by SIGKILL or a crash is reported as such.
 pub fn read(path: &Path) -> Result<Recording, MonitorError> {
-    let buf = std::fs::read(path).map_err(|source| MonitorError::Io {
-        path: PathBuf::from(path),
-        source,
-    })?;
+    let buf = read_file(path)?;
     let summary = mcap::Summary::read(&buf)
         .map_err(|e| mcap_err(path, e))?
         .ok_or_else(|| MonitorError::Read {
@@ -71,7 +73,8 @@ pub fn read(path: &Path) -> Result<Recording, MonitorError> {
         .as_ref()
         .map(|s| s.channel_message_counts.clone())
         .unwrap_or_default();
-    let mut channels: Vec<ChannelInfo> = summary
+    let mut rec = decode_stream(path, &buf, false)?;
+    rec.channels = summary
         .channels
         .values()
         .map(|c| ChannelInfo {
@@ -82,42 +85,118 @@ pub fn read(path: &Path) -> Result<Recording, MonitorError> {
             messages: counts.get(&c.id).copied().unwrap_or(0),
         })
         .collect();
-    channels.sort_by(|a, b| a.topic.cmp(&b.topic));
+    rec.channels.sort_by(|a, b| a.topic.cmp(&b.topic));
+    Ok(rec)
+}
 
-    let mut rec = Recording {
-        channels,
-        ..Default::default()
-    };
-    for message in mcap::MessageStream::new(&buf).map_err(|e| mcap_err(path, e))? {
-        let m = message.map_err(|e| mcap_err(path, e))?;
-        let Some(schema) = &m.channel.schema else {
-            continue;
+/// Reads what a recording holds, finished or not: a file cut short (the logger killed, the
+/// disk full) is read up to its last whole chunk, and [`Recording::cut_short`] says where and
+/// why it ends. The channel counts are those of the messages read.
+pub fn read_partial(path: &Path) -> Result<Recording, MonitorError> {
+    let buf = read_file(path)?;
+    decode_stream(path, &buf, true)
+}
+
+fn read_file(path: &Path) -> Result<Vec<u8>, MonitorError> {
+    std::fs::read(path).map_err(|source| MonitorError::Io {
+        path: PathBuf::from(path),
+        source,
+    })
+}
+
+/// Decodes every record from the start. `lenient`: a damaged or missing end is where the
+/// recording ends, not an error.
+fn decode_stream(path: &Path, buf: &[u8], lenient: bool) -> Result<Recording, MonitorError> {
+    use mcap::records::Record;
+    use std::collections::HashMap;
+    let mut schemas: HashMap<u16, (String, String)> = HashMap::new();
+    let mut channels: HashMap<u16, ChannelInfo> = HashMap::new();
+    let mut schema_of: HashMap<u16, u16> = HashMap::new();
+    let mut rec = Recording::default();
+    let records = if lenient {
+        mcap::read::ChunkFlattener::new_with_options(
+            buf,
+            mcap::read::Options::IgnoreEndMagic.into(),
+        )
+    } else {
+        mcap::read::ChunkFlattener::new(buf)
+    }
+    .map_err(|e| mcap_err(path, e))?;
+    for record in records {
+        let record = match record {
+            Ok(r) => r,
+            Err(e) if lenient => {
+                rec.cut_short = Some(e.to_string());
+                break;
+            }
+            Err(e) => return Err(mcap_err(path, e)),
         };
-        let topic = &m.channel.topic;
-        let data = &m.data;
-        match schema.name.as_str() {
-            n if n == ipc_types::StateSample::SCHEMA_NAME => {
-                rec.states.push(decode(path, topic, data)?);
-                rec.state_log_times.push(m.log_time);
+        match record {
+            Record::Schema { header, .. } => {
+                schemas.insert(header.id, (header.name, header.encoding));
             }
-            n if n == ipc_types::ObserverSample::SCHEMA_NAME => {
-                rec.observers.push(decode(path, topic, data)?)
+            Record::Channel(c) => {
+                let schema = schemas.get(&c.schema_id);
+                schema_of.insert(c.id, c.schema_id);
+                channels.insert(
+                    c.id,
+                    ChannelInfo {
+                        topic: c.topic,
+                        schema_name: schema.map(|s| s.0.clone()),
+                        schema_encoding: schema.map(|s| s.1.clone()),
+                        message_encoding: c.message_encoding,
+                        messages: 0,
+                    },
+                );
             }
-            n if n == ipc_types::LoopStatsSample::SCHEMA_NAME => {
-                rec.loop_stats.push(decode(path, topic, data)?)
+            Record::Attachment { header, data, .. } if header.name == CONFIG_ATTACHMENT => {
+                let text =
+                    String::from_utf8(data.into_owned()).map_err(|e| MonitorError::Read {
+                        path: path.to_path_buf(),
+                        detail: format!("{CONFIG_ATTACHMENT} is not UTF-8: {e}"),
+                    })?;
+                rec.config = Some(text);
             }
-            n if n == ipc_types::EventSample::SCHEMA_NAME => {
-                rec.events.push(decode(path, topic, data)?)
-            }
-            n if n == ipc_types::TruthSample::SCHEMA_NAME => {
-                rec.truths.push(decode(path, topic, data)?)
-            }
-            n if n == ipc_types::FrameSample::SCHEMA_NAME => {
-                rec.frames.push(decode(path, topic, data)?)
+            Record::Message { header, data } => {
+                let Some(channel) = channels.get_mut(&header.channel_id) else {
+                    continue;
+                };
+                channel.messages += 1;
+                let Some(schema) = schema_of
+                    .get(&header.channel_id)
+                    .and_then(|id| schemas.get(id))
+                else {
+                    continue;
+                };
+                let topic = channel.topic.as_str();
+                match schema.0.as_str() {
+                    n if n == ipc_types::StateSample::SCHEMA_NAME => {
+                        rec.states.push(decode(path, topic, &data)?);
+                        rec.state_log_times.push(header.log_time);
+                    }
+                    n if n == ipc_types::ObserverSample::SCHEMA_NAME => {
+                        rec.observers.push(decode(path, topic, &data)?)
+                    }
+                    n if n == ipc_types::LoopStatsSample::SCHEMA_NAME => {
+                        rec.loop_stats.push(decode(path, topic, &data)?)
+                    }
+                    n if n == ipc_types::EventSample::SCHEMA_NAME => {
+                        rec.events.push(decode(path, topic, &data)?)
+                    }
+                    n if n == ipc_types::TruthSample::SCHEMA_NAME => {
+                        rec.truths.push(decode(path, topic, &data)?)
+                    }
+                    n if n == ipc_types::FrameSample::SCHEMA_NAME => {
+                        rec.frames.push(decode(path, topic, &data)?)
+                    }
+                    _ => {}
+                }
             }
             _ => {}
         }
     }
+    rec.channels = channels.into_values().collect();
+    rec.channels.sort_by(|a, b| a.topic.cmp(&b.topic));
     Ok(rec)
 }
 

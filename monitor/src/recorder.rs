@@ -22,6 +22,7 @@ use ipc_types::{
 };
 use serde::Serialize;
 
+use crate::config_tap::ConfigTap;
 use crate::tap::{client_node, Slot};
 use crate::MonitorError;
 use records::{
@@ -73,6 +74,8 @@ pub struct RecordSummary {
     pub reason: StopReason,
     pub channels: Vec<ChannelSummary>,
     pub csv_rows: u64,
+    /// The SHA-256 of the daemon's configuration, when it was recorded.
+    pub config_sha256: Option<String>,
 }
 
 /// One service being recorded: its subscriber (once it exists) and its MCAP/live channel.
@@ -107,17 +110,11 @@ impl<T: Recorded> Recorder<T> {
             return Ok(false);
         }
         if self.channel.is_none() {
-            let schema = Schema::new(T::SCHEMA_NAME, "jsonschema", schema_bytes::<T::Record>());
-            let channel = ctx
-                .channel_builder(self.summary.topic.clone())
-                .schema(schema)
-                .message_encoding("json")
-                .add_metadata("service", &T::service_name(names))
-                .build_raw()
-                .map_err(|e| MonitorError::Mcap {
-                    detail: format!("channel {}: {e}", self.summary.topic),
-                })?;
-            self.channel = Some(channel);
+            self.channel = Some(record_channel::<T>(
+                ctx,
+                &self.summary.topic,
+                &T::service_name(names),
+            )?);
         }
         Ok(true)
     }
@@ -163,6 +160,24 @@ impl<T: Recorded> Recorder<T> {
             None => Ok(n),
         }
     }
+}
+
+/// The MCAP / live channel of payload `T` on `topic`: JSON messages with the record's JSON
+/// schema, and the iceoryx2 service they came from as channel metadata.
+pub fn record_channel<T: Recorded>(
+    ctx: &Arc<Context>,
+    topic: &str,
+    service: &str,
+) -> Result<Arc<RawChannel>, MonitorError> {
+    let schema = Schema::new(T::SCHEMA_NAME, "jsonschema", schema_bytes::<T::Record>());
+    ctx.channel_builder(topic.to_string())
+        .schema(schema)
+        .message_encoding("json")
+        .add_metadata("service", service)
+        .build_raw()
+        .map_err(|e| MonitorError::Mcap {
+            detail: format!("channel {topic}: {e}"),
+        })
 }
 
 /// Which of the joined services are attached.
@@ -297,6 +312,7 @@ pub struct Recording {
     events: Recorder<EventSample>,
     truth: Recorder<TruthSample>,
     frames: Recorder<FrameSample>,
+    config: ConfigTap,
 }
 
 impl Recording {
@@ -347,6 +363,7 @@ impl Recording {
             events: Recorder::new(&prefix),
             truth: Recorder::new(&prefix),
             frames: Recorder::new(&prefix),
+            config: ConfigTap::default(),
         })
     }
 
@@ -377,6 +394,9 @@ impl Recording {
         if self.frames.retry(node, names, ctx)? {
             attached.push(self.frames.summary.topic.clone());
         }
+        if self.config.retry(node, names)? {
+            attached.push(topic_name(names.prefix(), "config"));
+        }
         Ok(attached)
     }
 
@@ -403,6 +423,13 @@ impl Recording {
         n += self.loop_stats.drain(|_| {})?;
         n += self.events.drain(|_| {})?;
         n += self.frames.drain(|_| {})?;
+        if let Some(mcap) = &self.mcap {
+            n += usize::from(
+                self.config
+                    .drain(mcap, os::clock::monotonic_ns())?
+                    .is_some(),
+            );
+        }
         let attached = self.attached();
         if let Some(c) = self.csv.as_mut() {
             c.flush(false, attached)?;
@@ -505,6 +532,7 @@ impl Recording {
                 self.frames.summary.clone(),
             ],
             csv_rows,
+            config_sha256: self.config.stored.clone(),
         })
     }
 }

@@ -525,7 +525,7 @@ fn check_recording(path: &Path, prefix: &str, expected: &[(String, u64)]) {
     let rec = monitor::readback::read(path).expect("the recording reads back");
     let topic = |service: &str| format!("/{prefix}/{service}");
     let wanted = [
-        ("state", "balanced.StateSample.v1"),
+        ("state", "balanced.StateSample.v2"),
         ("observer", "balanced.ObserverSample.v1"),
         ("loop_stats", "balanced.LoopStatsSample.v1"),
         ("events", "balanced.EventSample.v1"),
@@ -985,7 +985,7 @@ fn log_serves_the_channels_live_over_the_foxglove_websocket_protocol() {
         .expect("state channel");
     assert_eq!(state["encoding"], "json");
     assert_eq!(state["schemaEncoding"], "jsonschema");
-    assert_eq!(state["schemaName"], "balanced.StateSample.v1");
+    assert_eq!(state["schemaName"], "balanced.StateSample.v2");
     let schema: Value =
         serde_json::from_str(state["schema"].as_str().expect("schema")).expect("schema json");
     assert_eq!(schema["properties"]["theta"]["type"], "number");

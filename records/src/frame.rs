@@ -74,6 +74,26 @@ impl From<&FrameSample> for FrameRecord {
     }
 }
 
+/// A recorded frame read back into its payload.
+impl From<&FrameRecord> for FrameSample {
+    fn from(r: &FrameRecord) -> Self {
+        let mut data = [0u8; 8];
+        let len = r.data.len().min(8);
+        data[..len].copy_from_slice(&r.data[..len]);
+        Self {
+            seq: r.seq,
+            t_ns: r.t_ns,
+            period: r.period,
+            id: r.id,
+            direction: r.direction,
+            extended: u8::from(r.extended),
+            rtr: u8::from(r.rtr),
+            dlc: r.dlc,
+            data,
+        }
+    }
+}
+
 impl FrameRecord {
     /// The frame as a `candump -L` line (no newline): `(SECONDS.MICROS) IFACE ID#DATA`, the
     /// time being `t_ns` (CLOCK_MONOTONIC); an RTR frame is `ID#R`, followed by its DLC when

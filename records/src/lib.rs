@@ -63,7 +63,7 @@ macro_rules! recorded {
     };
 }
 
-recorded!(StateSample, StateRecord, "state", "balanced.StateSample.v1");
+recorded!(StateSample, StateRecord, "state", "balanced.StateSample.v2");
 recorded!(
     ObserverSample,
     ObserverRecord,

@@ -9,8 +9,8 @@
 //! docs included; see [`crate::schema`].
 
 use ipc_types::{
-    Cause, EventSample, LatencySummary, LoopStatsSample, Mode, ObserverSample, StateSample,
-    TruthSample, HISTOGRAM_BUCKETS,
+    Cause, EventSample, LatencySummary, LoopInput, LoopStatsSample, Mode, ObserverSample,
+    StateSample, TruthSample, HISTOGRAM_BUCKETS,
 };
 use schemars::JsonSchema;
 use serde::{Deserialize, Deserializer, Serialize};
@@ -58,6 +58,14 @@ pub struct StateRecord {
     pub cause_name: String,
     /// A wheel torque hit its limit this period
     pub saturated: bool,
+    /// Loop input code of this period (0 None, 1 Arm, 2 Disarm, 3 EStop, 4 SetVelocity, 5 Stop)
+    pub input: u8,
+    /// Loop input name
+    pub input_name: String,
+    /// The CAN controller was bus-off this period
+    pub bus_off: bool,
+    /// Bus errors counted since the previous period (saturating)
+    pub bus_errors: u16,
     /// Time since the reference started, s
     #[serde(deserialize_with = "lenient")]
     pub t_ref: f64,
@@ -148,6 +156,12 @@ pub struct StateRecord {
     /// Deadlines skipped before this period
     #[schemars(range(max = u32::MAX))]
     pub missed_periods: u32,
+    /// Speed of a SetVelocity input this period, m/s (0 otherwise)
+    #[serde(deserialize_with = "lenient")]
+    pub input_v: f64,
+    /// Yaw rate of a SetVelocity input this period, rad/s (0 otherwise)
+    #[serde(deserialize_with = "lenient")]
+    pub input_omega: f64,
 }
 
 /// `ObserverSample` as JSON: disturbance observer estimates, every control period.
@@ -302,6 +316,13 @@ pub fn mode_name(code: u8) -> String {
         .unwrap_or_else(|_| format!("unknown({code})"))
 }
 
+/// The name of a loop input code, or `unknown(N)`.
+pub fn input_name(code: u8) -> String {
+    LoopInput::try_from(code)
+        .map(|c| c.name().to_string())
+        .unwrap_or_else(|_| format!("unknown({code})"))
+}
+
 /// The name of a cause code, or `unknown(N)`.
 pub fn cause_name(code: u8) -> String {
     Cause::try_from(code)
@@ -334,6 +355,10 @@ impl From<&StateSample> for StateRecord {
             cause: s.cause,
             cause_name: cause_name(s.cause),
             saturated: s.saturated != 0,
+            input: s.input,
+            input_name: input_name(s.input),
+            bus_off: s.bus_off != 0,
+            bus_errors: s.bus_errors,
             t_ref: s.t_ref,
             x_world: s.x_world,
             y_world: s.y_world,
@@ -364,6 +389,57 @@ impl From<&StateSample> for StateRecord {
             compute_ns: s.compute_ns,
             sense_to_act_ns: s.sense_to_act_ns,
             missed_periods: s.missed_periods,
+            input_v: s.input_v,
+            input_omega: s.input_omega,
+        }
+    }
+}
+
+/// A recorded state read back into its payload (the names are dropped: the codes carry them).
+impl From<&StateRecord> for StateSample {
+    fn from(r: &StateRecord) -> Self {
+        Self {
+            seq: r.seq,
+            t_ns: r.t_ns,
+            mode: r.mode,
+            cause: r.cause,
+            saturated: u8::from(r.saturated),
+            input: r.input,
+            bus_off: u8::from(r.bus_off),
+            reserved: [0; 1],
+            bus_errors: r.bus_errors,
+            t_ref: r.t_ref,
+            x_world: r.x_world,
+            y_world: r.y_world,
+            delta: r.delta,
+            v: r.v,
+            theta: r.theta,
+            theta_dot: r.theta_dot,
+            omega: r.omega,
+            x_ref: r.x_ref,
+            y_ref: r.y_ref,
+            delta_ref: r.delta_ref,
+            v_ref: r.v_ref,
+            omega_ref: r.omega_ref,
+            x_e: r.x_e,
+            y_e: r.y_e,
+            delta_e: r.delta_e,
+            v_c: r.v_c,
+            omega_c: r.omega_c,
+            vc_dot: r.vc_dot,
+            omega_c_dot: r.omega_c_dot,
+            sigma: r.sigma,
+            s: r.s,
+            c_theta: r.c_theta,
+            c_delta: r.c_delta,
+            tau_right: r.tau_right,
+            tau_left: r.tau_left,
+            wake_latency_ns: r.wake_latency_ns,
+            compute_ns: r.compute_ns,
+            sense_to_act_ns: r.sense_to_act_ns,
+            missed_periods: r.missed_periods,
+            input_v: r.input_v,
+            input_omega: r.input_omega,
         }
     }
 }

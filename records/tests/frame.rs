@@ -26,6 +26,8 @@ fn the_json_of_a_frame_is_pinned() {
     );
     let back: FrameRecord = serde_json::from_str(&json).unwrap();
     assert_eq!(back, FrameRecord::from(&torque()));
+    // And back into the payload, unused data bytes zero, as the daemon sends them.
+    assert_eq!(FrameSample::from(&back), torque());
     assert_eq!(FrameSample::SCHEMA_NAME, "balanced.FrameSample.v1");
     assert_eq!(FrameSample::SERVICE, "frames");
 }

@@ -4,8 +4,8 @@
 //! field's name, order, type or float formatting breaks this test.
 
 use ipc_types::{
-    histogram_bucket, Cause, EventSample, LatencySummary, LoopStatsSample, Mode, ObserverSample,
-    StateSample, Text, TruthSample, HISTOGRAM_BUCKETS, NO_SENSOR_FRAME,
+    histogram_bucket, Cause, EventSample, LatencySummary, LoopInput, LoopStatsSample, Mode,
+    ObserverSample, StateSample, Text, TruthSample, HISTOGRAM_BUCKETS, NO_SENSOR_FRAME,
 };
 use records::{CsvRow, ObserverRecord, Recorded, StateRecord, TruthRecord};
 
@@ -25,7 +25,15 @@ fn states() -> Vec<StateSample> {
                 mode: if fault { Mode::Fault } else { Mode::Running }.code(),
                 cause: if fault { Cause::Tilt } else { Cause::Armed }.code(),
                 saturated: u8::from(k == 1),
-                reserved: [0; 5],
+                input: if k == 1 {
+                    LoopInput::SetVelocity
+                } else {
+                    LoopInput::None
+                }
+                .code(),
+                bus_off: 0,
+                reserved: [0; 1],
+                bus_errors: k as u16,
                 t_ref: 0.001 * x + 0.1,
                 x_world: 0.123456789 + x,
                 y_world: -1.0 / 3.0,
@@ -56,6 +64,8 @@ fn states() -> Vec<StateSample> {
                 compute_ns: 6_789,
                 sense_to_act_ns: if k == 0 { NO_SENSOR_FRAME } else { 40_000 },
                 missed_periods: k as u32,
+                input_v: if k == 1 { 0.25 } else { 0.0 },
+                input_omega: if k == 1 { -0.125 } else { 0.0 },
             }
         })
         .collect()
@@ -156,6 +166,11 @@ fn json_messages_are_byte_identical() {
     out += &line(&truth());
     out += &line(&loop_stats());
     out += &line(&event());
+    if std::env::var_os("RECORDS_WRITE_GOLDEN").is_some() {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/golden/messages.jsonl");
+        std::fs::write(path, &out).expect("write the golden messages");
+        return;
+    }
     assert_eq!(out, MESSAGES);
 }
 

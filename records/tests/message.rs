@@ -1,8 +1,8 @@
 //! The JSON records: their conversions from the payloads, their schemas, their round trip.
 
 use ipc_types::{
-    Cause, LatencySummary, Mode, ObserverSample, StateSample, TruthSample, HISTOGRAM_BUCKETS,
-    HISTOGRAM_UPPER_NS,
+    Cause, LatencySummary, LoopInput, Mode, ObserverSample, StateSample, TruthSample,
+    HISTOGRAM_BUCKETS, HISTOGRAM_UPPER_NS,
 };
 use records::{
     mode_name, LatencyRecord, LoopStatsRecord, ObserverRecord, StateRecord, TruthRecord,
@@ -95,4 +95,23 @@ fn non_finite_floats_read_back_as_nan() {
     let back: ObserverRecord = serde_json::from_slice(&json).expect("de");
     assert!(back.d_hat[0].is_nan());
     assert_eq!(back.d_hat[1], 1.0);
+}
+
+#[test]
+fn a_state_record_reads_back_into_its_payload() {
+    let s = StateSample {
+        seq: 9,
+        input: LoopInput::SetVelocity.code(),
+        input_v: 0.3,
+        input_omega: -0.2,
+        bus_off: 1,
+        bus_errors: 7,
+        theta: 0.1 + 0.2,
+        ..Default::default()
+    };
+    let record = StateRecord::from(&s);
+    assert_eq!(record.input_name, "SetVelocity");
+    let json = serde_json::to_vec(&record).expect("ser");
+    let back: StateRecord = serde_json::from_slice(&json).expect("de");
+    assert_eq!(StateSample::from(&back), s);
 }

@@ -126,6 +126,11 @@ pub struct IpcConfig {
     pub prefix: String,
     /// How often loop statistics are published, ms.
     pub stats_interval_ms: f64,
+    /// Before its first period, wait up to this long for a recorder (a subscriber on the
+    /// frames service, `balanced-log`) so that the recording holds the run from period 0 and
+    /// can be replayed; 0 (the default) starts at once.
+    #[serde(default)]
+    pub recorder_wait_ms: f64,
 }
 
 /// The daemon's sections of one configuration file.

@@ -21,6 +21,9 @@ pub enum ConfigError {
     TooLarge { path: PathBuf, limit: u64 },
     #[error("{key} {reason}")]
     Invalid { key: String, reason: String },
+    /// A replayed configuration names a file the recording did not keep.
+    #[error("{path} is not among the recorded configuration's files")]
+    NotRecorded { path: PathBuf },
 }
 
 impl From<control::Invalid> for ConfigError {

@@ -10,9 +10,11 @@ pub mod error;
 pub mod file;
 pub mod profile;
 pub mod read;
+pub mod sources;
 
 pub use daemon::DaemonSections;
 pub use error::ConfigError;
 pub use file::{load_control, parse_robot, parse_toml, ConfigFile, ControlFile, DAEMON_SECTIONS};
 pub use profile::{parse_profile, ProfileError};
 pub use read::{read, resolve, MAX_FILE_BYTES};
+pub use sources::{Recorder, SourceFile, Sources};

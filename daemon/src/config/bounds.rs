@@ -29,6 +29,9 @@ pub const MAX_SPEED_M_S: f64 = 3.0;
 pub const MAX_YAW_RATE_RAD_S: f64 = 6.0;
 /// Loop statistics interval, ms.
 pub const STATS_INTERVAL_MS: RangeInclusive<f64> = 10.0..=10_000.0;
+/// `ipc.recorder_wait_ms`: the daemon reports ready only after it, so it stays well inside
+/// systemd's start timeout.
+pub const RECORDER_WAIT_MS: RangeInclusive<f64> = 0.0..=10_000.0;
 
 /// The longest period any accepted configuration has, ms.
 pub const PERIOD_MS_MAX: f64 = 1e3 / *RATE_HZ.start();

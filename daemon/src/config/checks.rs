@@ -237,6 +237,12 @@ pub(super) fn validate_fields(
         bounds::STATS_INTERVAL_MS,
         "ms",
     )?;
+    within(
+        "ipc.recorder_wait_ms",
+        file.ipc.recorder_wait_ms,
+        bounds::RECORDER_WAIT_MS,
+        "ms",
+    )?;
     Ok(())
 }
 
@@ -268,7 +274,11 @@ pub(super) fn wheel(key: &str, sign: i8, d: &DrivesConfig) -> Result<WheelDrive,
 }
 
 /// The reference profile, with a profile file read and parsed here rather than at arming.
-pub(super) fn profile(path: &Path, r: &ReferenceConfig) -> Result<Profile, ConfigError> {
+pub(super) fn profile(
+    path: &Path,
+    r: &ReferenceConfig,
+    read: &dyn Fn(&Path) -> Result<String, ConfigError>,
+) -> Result<Profile, ConfigError> {
     Ok(match r.kind {
         ReferenceKind::Line | ReferenceKind::Circle => Profile::Constant {
             v: r.v,
@@ -281,7 +291,7 @@ pub(super) fn profile(path: &Path, r: &ReferenceConfig) -> Result<Profile, Confi
                 .as_deref()
                 .ok_or_else(|| invalid("reference.profile", "is required"))?;
             let file = settings::resolve(path, rel);
-            let text = settings::read(&file)?;
+            let text = read(&file)?;
             let table = settings::parse_profile(&text)
                 .map_err(|e| invalid("reference.profile", format!("{}: {e}", file.display())))?;
             // A profile is a reference like any other: within the same bounds.

@@ -250,6 +250,12 @@ fn record(cli: &Cli) -> Result<()> {
             );
         }
     }
+    match &summary.config_sha256 {
+        Some(sha256) => eprintln!("balanced-log:   configuration sha256 {sha256}"),
+        None => {
+            eprintln!("balanced-log:   no configuration recorded (balanced replay needs --config)")
+        }
+    }
     if let Some(csv) = &cli.csv {
         eprintln!(
             "balanced-log:   {} rows to {}",
