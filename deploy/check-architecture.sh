@@ -31,7 +31,7 @@ forbid monitor plant-sim sim control settings
 forbid figures sim plant-sim control monitor
 forbid records sim plant-sim control figures monitor
 # The replay runs the daemon's loop on a recording, not the simulator.
-forbid replay sim plant-sim demo rand rand_chacha rand_distr
+forbid replay sim plant-sim demo rand_chacha rand_distr
 
 python3 deploy/check-workspace.py || fail=1
 

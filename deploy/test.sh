@@ -25,6 +25,18 @@ if ! command -v sudo >/dev/null 2>&1 || ! command -v visudo >/dev/null 2>&1; the
     apt-get install -y -q --no-install-recommends sudo >/dev/null
 fi
 
+# can-utils and cantools read the candump logs balanced-log exports (tests/tests/candump_tools.rs).
+if ! command -v log2long >/dev/null 2>&1; then
+    echo "== installing can-utils (for the candump export test)"
+    export DEBIAN_FRONTEND=noninteractive
+    apt-get update -q >/dev/null
+    apt-get install -y -q --no-install-recommends can-utils >/dev/null
+fi
+if ! python3 -c "import cantools" >/dev/null 2>&1; then
+    echo "== installing cantools (for the candump export test)"
+    python3 -m pip install --quiet --disable-pip-version-check "cantools>=39"
+fi
+
 echo "== cargo fmt --check"
 cargo fmt --all -- --check
 

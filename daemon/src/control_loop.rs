@@ -13,7 +13,8 @@ use drivers::{
 };
 use ipc_types::{Cause, EventSample, FrameDirection, LoopInput, Mode, ObserverSample, StateSample};
 
-use crate::ipc::{frame_sample, measured_state, record_control};
+use crate::frames::frame_sample;
+use crate::ipc::{measured_state, record_control};
 use crate::loop_stats::LoopStats;
 use crate::odometry::{Odometry, WheelReading};
 use crate::rt::{Clock, Tick};

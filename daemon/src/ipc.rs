@@ -4,15 +4,13 @@
 use std::sync::atomic::{AtomicU32, AtomicU64, AtomicU8, Ordering};
 use std::sync::Arc;
 
-use drivers::CanFrame;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use ipc_types::services::{create_topic, Svc};
 use ipc_types::{
-    CommandKind, CommandRequest, CommandResponse, EventSample, FixedText, FrameDirection,
-    FrameSample, IpcError, LatencySummary, LoopStatsSample, Mode, ObserverSample, ServiceNames,
-    StateSample, Text, Topic,
+    CommandKind, CommandRequest, CommandResponse, EventSample, FixedText, FrameSample, IpcError,
+    LatencySummary, LoopStatsSample, Mode, ObserverSample, ServiceNames, StateSample, Text, Topic,
 };
 
 use control::{ControlOutput, Measurement, RefSample};
@@ -99,47 +97,6 @@ pub const RING_CAPACITY: usize = 1024;
 /// Frames the real-time thread can hold before the publisher thread takes them: about 1.3 s at
 /// 1 kHz and 6 frames a period, like the state ring's second.
 pub const FRAME_RING_CAPACITY: usize = 8192;
-
-/// The payload of one frame the loop received or sent: frame number `seq`, taken off the bus
-/// or written at `t_ns`, in control period `period`. Plain stores: it runs in the cycle.
-pub fn frame_sample(
-    seq: u64,
-    t_ns: u64,
-    period: u64,
-    direction: FrameDirection,
-    frame: &CanFrame,
-) -> FrameSample {
-    let mut data = [0u8; 8];
-    let bytes = frame.data();
-    data[..bytes.len()].copy_from_slice(bytes);
-    let id = frame.id();
-    FrameSample {
-        seq,
-        t_ns,
-        period,
-        id: id.raw(),
-        direction: direction.code(),
-        extended: id.is_extended() as u8,
-        rtr: frame.is_remote() as u8,
-        dlc: frame.dlc(),
-        data,
-    }
-}
-
-/// The frame a [`FrameSample`] holds (the inverse of [`frame_sample`]), for a replay.
-pub fn frame_of(sample: &FrameSample) -> Result<CanFrame, drivers::FrameError> {
-    let id = if sample.extended != 0 {
-        drivers::CanId::extended(sample.id)?
-    } else {
-        drivers::CanId::standard(u16::try_from(sample.id).unwrap_or(u16::MAX))?
-    };
-    if sample.rtr != 0 {
-        CanFrame::new_remote(id, sample.dlc)
-    } else {
-        let len = usize::from(sample.dlc.min(8));
-        CanFrame::new_data(id, &sample.data[..len])
-    }
-}
 
 /// Frames dropped because the frame ring was full, shared by the loop's side (which counts)
 /// and the publisher thread (which reports the count when it stops).

@@ -10,7 +10,7 @@ use std::time::Duration;
 
 use daemon::config::DaemonConfig;
 use daemon::control_loop::{is_sensor_reading, ControlLoop, Input, Sink};
-use daemon::ipc::frame_of;
+use daemon::frames::frame_of;
 use daemon::rt::{Clock, Tick};
 use daemon::safety::Request;
 use drivers::{BusState, BusStats, CanBus, CanFrame, Message, NodeMap, RecvError, SendError};
