@@ -73,7 +73,7 @@ pub fn read(path: &Path) -> Result<Recording, MonitorError> {
         .as_ref()
         .map(|s| s.channel_message_counts.clone())
         .unwrap_or_default();
-    let mut rec = decode_stream(path, &buf, false)?;
+    let mut rec = decode_stream(path, &buf, false, None)?;
     rec.channels = summary
         .channels
         .values()
@@ -94,7 +94,14 @@ pub fn read(path: &Path) -> Result<Recording, MonitorError> {
 /// why it ends. The channel counts are those of the messages read.
 pub fn read_partial(path: &Path) -> Result<Recording, MonitorError> {
     let buf = read_file(path)?;
-    decode_stream(path, &buf, true)
+    decode_stream(path, &buf, true, None)
+}
+
+/// [`read_partial`], decoding only the messages whose schema is one of `schemas` (the others
+/// are counted, not parsed).
+pub fn read_partial_of(path: &Path, schemas: &[&str]) -> Result<Recording, MonitorError> {
+    let buf = read_file(path)?;
+    decode_stream(path, &buf, true, Some(schemas))
 }
 
 fn read_file(path: &Path) -> Result<Vec<u8>, MonitorError> {
@@ -104,9 +111,14 @@ fn read_file(path: &Path) -> Result<Vec<u8>, MonitorError> {
     })
 }
 
-/// Decodes every record from the start. `lenient`: a damaged or missing end is where the
-/// recording ends, not an error.
-fn decode_stream(path: &Path, buf: &[u8], lenient: bool) -> Result<Recording, MonitorError> {
+/// Decodes every record from the start (the messages of `only` when given). `lenient`: a
+/// damaged or missing end is where the recording ends, not an error.
+fn decode_stream(
+    path: &Path,
+    buf: &[u8],
+    lenient: bool,
+    only: Option<&[&str]>,
+) -> Result<Recording, MonitorError> {
     use mcap::records::Record;
     use std::collections::HashMap;
     let mut schemas: HashMap<u16, (String, String)> = HashMap::new();
@@ -169,6 +181,9 @@ fn decode_stream(path: &Path, buf: &[u8], lenient: bool) -> Result<Recording, Mo
                     continue;
                 };
                 let topic = channel.topic.as_str();
+                if only.is_some_and(|only| !only.contains(&schema.0.as_str())) {
+                    continue;
+                }
                 match schema.0.as_str() {
                     n if n == ipc_types::StateSample::SCHEMA_NAME => {
                         rec.states.push(decode(path, topic, &data)?);

@@ -1,9 +1,12 @@
 //! Recorded against replayed, in the records' own terms: two values are the same when their
 //! JSON (as the recording stores it, every float written to its shortest exact form) is the
-//! same byte for byte, so that 0.0 and −0.0 differ and a NaN equals a NaN.
+//! same byte for byte, so that 0.0 and −0.0 differ and a NaN equals a NaN. The common case is
+//! decided without JSON: frames as payloads (integers only), records by their postcard bytes
+//! (every float as its 8 bytes), which are equal only if the JSON is.
 
 use std::fmt;
 
+use ipc_types::FrameSample;
 use records::{EventRecord, FrameRecord, ObserverRecord, StateRecord};
 use serde::Serialize;
 use serde_json::Value;
@@ -46,7 +49,17 @@ fn first_field<R: Serialize>(
     recorded: &R,
     replayed: &R,
 ) -> Option<Difference> {
-    // The common case first: the same bytes.
+    // The common case first: the same bits. NaN payloads aside (JSON writes every NaN as
+    // null), equal bits are equal JSON; anything else is looked at in JSON below.
+    let (mut buf_a, mut buf_b) = ([0u8; 4096], [0u8; 4096]);
+    if let (Ok(a), Ok(b)) = (
+        postcard::to_slice(recorded, &mut buf_a),
+        postcard::to_slice(replayed, &mut buf_b),
+    ) {
+        if a == b {
+            return None;
+        }
+    }
     if serde_json::to_vec(recorded).ok()? == serde_json::to_vec(replayed).ok()? {
         return None;
     }
@@ -97,9 +110,17 @@ fn records<R: Serialize>(
 /// torques on the bus), then the state sample, the observer sample, the events.
 pub fn period(recorded: &Period, replayed: &PeriodOutput) -> Option<Difference> {
     let seq = recorded.state.seq;
-    let frames: Vec<FrameRecord> = replayed.frames.iter().map(FrameRecord::from).collect();
-    if let Some(d) = records(seq, "frame", &recorded.frames, &frames) {
-        return Some(d);
+    let same_frames = recorded.frames.len() == replayed.frames.len()
+        && recorded
+            .frames
+            .iter()
+            .zip(&replayed.frames)
+            .all(|(a, b)| FrameSample::from(a) == *b);
+    if !same_frames {
+        let frames: Vec<FrameRecord> = replayed.frames.iter().map(FrameRecord::from).collect();
+        if let Some(d) = records(seq, "frame", &recorded.frames, &frames) {
+            return Some(d);
+        }
     }
     let Some(state) = replayed.states.first().map(StateRecord::from) else {
         return Some(Difference {

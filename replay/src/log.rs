@@ -74,7 +74,17 @@ pub enum LogError {
 impl Log {
     /// Reads `path` (a finished recording or one cut short) and groups it into periods.
     pub fn read(path: &Path) -> Result<Self, LogError> {
-        let rec = readback::read_partial(path)?;
+        use ipc_types::{EventSample, FrameSample, ObserverSample, StateSample};
+        use records::Recorded;
+        let rec = readback::read_partial_of(
+            path,
+            &[
+                StateSample::SCHEMA_NAME,
+                ObserverSample::SCHEMA_NAME,
+                EventSample::SCHEMA_NAME,
+                FrameSample::SCHEMA_NAME,
+            ],
+        )?;
         Self::from_recording(path, rec)
     }
 
