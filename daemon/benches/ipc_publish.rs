@@ -10,8 +10,8 @@ use std::time::{Duration, Instant};
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use daemon::control_loop::Sink;
-use daemon::frames::frame_sample;
 use daemon::ipc::{publisher, publishing, FRAME_RING_CAPACITY, RING_CAPACITY};
+use drivers::frame_sample;
 use drivers::{CanFrame, CanId};
 use ipc_types::services::{node, subscribe};
 use ipc_types::{FrameDirection, FrameSample, ServiceNames, StateSample};

@@ -8,12 +8,11 @@
 
 use control::{Controller, Measurement, Pose, Reference};
 use drivers::{
-    AxisState, BusState, CanBus, ControlMode, InputMode, Message, NodeMap, SendError, Wheel,
-    WheelDrive,
+    frame_sample, AxisState, BusState, CanBus, ControlMode, InputMode, Message, NodeMap, SendError,
+    Wheel, WheelDrive,
 };
 use ipc_types::{Cause, EventSample, FrameDirection, LoopInput, Mode, ObserverSample, StateSample};
 
-use crate::frames::frame_sample;
 use crate::ipc::{measured_state, record_control};
 use crate::loop_stats::LoopStats;
 use crate::odometry::{Odometry, WheelReading};

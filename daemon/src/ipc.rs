@@ -153,6 +153,8 @@ pub struct Publishers {
     observer: Publisher<Svc, ObserverSample, ()>,
     events: Publisher<Svc, EventSample, ()>,
     frames: Publisher<Svc, FrameSample, ()>,
+    /// The frames service, asked whether anyone subscribes.
+    frames_service: ipc_types::services::TopicFactory<FrameSample>,
     /// Samples iceoryx2 refused.
     pub lost: u64,
     /// Frames the loop's side dropped on a full frame ring.
@@ -188,6 +190,7 @@ pub fn publishing(
             observer: publisher(node, names)?,
             events: publisher(node, names)?,
             frames: publisher(node, names)?,
+            frames_service: create_topic::<FrameSample>(node, names)?,
             lost: 0,
             frame_drops,
             pumps: 0,
@@ -213,8 +216,16 @@ impl Publishers {
             on_event(&e);
             moved += 1;
         }
+        // Some six frames a period: published only while someone subscribes (a logger), so
+        // that a daemon nobody records spends nothing on them off its real-time thread either.
+        let recorded = {
+            use iceoryx2::service::port_factory::PortFactory;
+            self.frames_service.dynamic_config().number_of_subscribers() > 0
+        };
         while let Ok(f) = self.frames_rx.pop() {
-            self.lost += !publish(&self.frames, &f) as u64;
+            if recorded {
+                self.lost += !publish(&self.frames, &f) as u64;
+            }
             moved += 1;
         }
         // iceoryx2 delivers a service's history to a new subscriber when the publisher updates

@@ -8,7 +8,6 @@ pub mod config;
 pub mod config_topic;
 pub mod control_loop;
 pub mod control_thread;
-pub mod frames;
 pub mod ipc;
 pub mod loop_stats;
 pub mod odometry;

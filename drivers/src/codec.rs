@@ -16,10 +16,12 @@
 mod enums;
 mod message;
 mod node_map;
+mod signals;
 
 pub use enums::{AxisState, ControlMode, InputMode, ProcedureResult};
 pub use message::{DecodeError, Message};
 pub use node_map::{CodecConfigError, NodeId, NodeMap, OdriveFirmware, Wheel};
+pub use signals::{Signals, MAX_SIGNALS};
 
 /// Identifier of the IMU frame carrying pitch and pitch rate.
 pub const IMU_PITCH_ID: u16 = 0x100;

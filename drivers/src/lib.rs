@@ -13,6 +13,7 @@
 pub mod bus;
 pub mod codec;
 pub mod frame;
+pub mod sample;
 pub mod shm;
 pub mod socketcan_bus;
 pub mod spec;
@@ -22,9 +23,10 @@ pub mod units;
 pub use bus::{BusState, BusStats, CanBus, RecvError, SendError};
 pub use codec::{
     AxisState, CodecConfigError, ControlMode, DecodeError, InputMode, Message, NodeId, NodeMap,
-    OdriveFirmware, ProcedureResult, Wheel, IMU_PITCH_ID, IMU_YAW_ID,
+    OdriveFirmware, ProcedureResult, Signals, Wheel, IMU_PITCH_ID, IMU_YAW_ID, MAX_SIGNALS,
 };
 pub use frame::{CanFrame, CanId, FrameError};
+pub use sample::{frame_of, frame_sample};
 pub use shm::{ShmBus, ShmBusConfig, ShmOpenError};
 pub use socketcan_bus::{RxFilter, SocketCanBus, SocketCanOpenError};
 pub use spec::{AnyBus, BusNameError, BusSpec, BusSpecError, OpenError};

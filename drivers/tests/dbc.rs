@@ -77,73 +77,10 @@ fn samples() -> Vec<Message> {
     v
 }
 
-/// The test's own statement of which DBC signal carries which field, with physical values.
+/// Which DBC signal carries which field, with physical values: the codec's own statement
+/// (`Message::signals`, what `balanced-log` shows), checked here against the DBC's layouts.
 fn fields(m: &Message) -> Vec<(&'static str, f64)> {
-    use Message::*;
-    match *m {
-        Heartbeat {
-            axis_error,
-            axis_state,
-            procedure_result,
-            trajectory_done,
-            ..
-        } => vec![
-            ("Axis_Error", axis_error as f64),
-            ("Axis_State", axis_state.raw() as f64),
-            ("Procedure_Result", procedure_result.raw() as f64),
-            ("Trajectory_Done_Flag", trajectory_done as u8 as f64),
-        ],
-        Estop { .. } => vec![],
-        Error {
-            active_errors,
-            disarm_reason,
-            ..
-        } => vec![
-            ("Active_Errors", active_errors as f64),
-            ("Disarm_Reason", disarm_reason as f64),
-        ],
-        SetAxisState { state, .. } => vec![("Axis_Requested_State", state.raw() as f64)],
-        EncoderEstimates {
-            pos_turns,
-            vel_turns_s,
-            ..
-        } => vec![
-            ("Pos_Estimate", pos_turns as f64),
-            ("Vel_Estimate", vel_turns_s as f64),
-        ],
-        SetControllerMode {
-            control_mode,
-            input_mode,
-            ..
-        } => vec![
-            ("Control_Mode", control_mode.raw() as f64),
-            ("Input_Mode", input_mode.raw() as f64),
-        ],
-        SetInputTorque { torque_nm, .. } => vec![("Input_Torque", torque_nm as f64)],
-        ClearErrors { identify, .. } => vec![("Identify", identify as u8 as f64)],
-        Torques {
-            target_nm,
-            estimate_nm,
-            ..
-        } => vec![
-            ("Torque_Target", target_nm as f64),
-            ("Torque_Estimate", estimate_nm as f64),
-        ],
-        ImuPitch {
-            pitch_rad,
-            pitch_rate_rad_s,
-        } => vec![
-            ("Pitch", pitch_rad as f64),
-            ("Pitch_Rate", pitch_rate_rad_s as f64),
-        ],
-        ImuYaw {
-            yaw_rad,
-            yaw_rate_rad_s,
-        } => vec![("Yaw", yaw_rad as f64), ("Yaw_Rate", yaw_rate_rad_s as f64)],
-        GetError { .. } | GetEncoderEstimates { .. } | GetTorques { .. } => {
-            unreachable!("requests are RTR frames, not DBC data layouts")
-        }
-    }
+    m.signals().as_slice().to_vec()
 }
 
 fn std_id(f: &CanFrame) -> u16 {
@@ -262,6 +199,10 @@ fn codec_encoding_matches_dbc_layout() {
             .unwrap_or_else(|| panic!("{m:?} not in DBC"));
         assert!(!f.is_remote());
         assert_eq!(f.dlc() as u64, dm.size, "{}: DLC", dm.name);
+        let named = ["Right_", "Left_", ""]
+            .iter()
+            .any(|prefix| dm.name == format!("{prefix}{}", m.dbc_name()));
+        assert!(named, "{} is named {} by the codec", dm.name, m.dbc_name());
         let mut data = [0u8; 8];
         data[..f.data().len()].copy_from_slice(f.data());
         let expected = fields(&m);

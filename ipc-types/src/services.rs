@@ -210,11 +210,14 @@ fn open_error(service: &str, names: &ServiceNames, detail: String) -> IpcError {
     }
 }
 
+/// The port factory of a topic's service.
+pub type TopicFactory<T> = publish_subscribe::PortFactory<Svc, T, ()>;
+
 /// The service of topic `T`, created with the full sizes if it does not exist (publishers).
 pub fn create_topic<T: Topic>(
     node: &Node<Svc>,
     names: &ServiceNames,
-) -> Result<publish_subscribe::PortFactory<Svc, T, ()>, IpcError> {
+) -> Result<TopicFactory<T>, IpcError> {
     let name = T::service_name(names);
     node.service_builder(&service_name(&name)?)
         .publish_subscribe::<T>()

@@ -8,6 +8,7 @@
 
 pub mod command;
 pub mod config_tap;
+pub mod decoded;
 pub mod live;
 pub mod mcap_out;
 pub mod readback;

@@ -23,6 +23,7 @@ use ipc_types::{
 use serde::Serialize;
 
 use crate::config_tap::ConfigTap;
+use crate::decoded::{DecodedFrameRecord, DECODED_SCHEMA, DECODED_SERVICE};
 use crate::tap::{client_node, Slot};
 use crate::MonitorError;
 use records::{
@@ -312,6 +313,9 @@ pub struct Recording {
     events: Recorder<EventSample>,
     truth: Recorder<TruthSample>,
     frames: Recorder<FrameSample>,
+    /// The frames decoded, written beside them (`/P/frames/decoded`).
+    decoded: Option<Arc<RawChannel>>,
+    decoded_buf: Vec<u8>,
     config: ConfigTap,
 }
 
@@ -363,6 +367,8 @@ impl Recording {
             events: Recorder::new(&prefix),
             truth: Recorder::new(&prefix),
             frames: Recorder::new(&prefix),
+            decoded: None,
+            decoded_buf: Vec::with_capacity(512),
             config: ConfigTap::default(),
         })
     }
@@ -393,6 +399,24 @@ impl Recording {
         }
         if self.frames.retry(node, names, ctx)? {
             attached.push(self.frames.summary.topic.clone());
+            if self.decoded.is_none() {
+                let topic = topic_name(names.prefix(), DECODED_SERVICE);
+                let schema = Schema::new(
+                    DECODED_SCHEMA,
+                    "jsonschema",
+                    schema_bytes::<DecodedFrameRecord>(),
+                );
+                let channel = ctx
+                    .channel_builder(topic.clone())
+                    .schema(schema)
+                    .message_encoding("json")
+                    .add_metadata("decoded_from", &names.frames())
+                    .build_raw()
+                    .map_err(|e| MonitorError::Mcap {
+                        detail: format!("channel {topic}: {e}"),
+                    })?;
+                self.decoded = Some(channel);
+            }
         }
         if self.config.retry(node, names)? {
             attached.push(topic_name(names.prefix(), "config"));
@@ -422,7 +446,20 @@ impl Recording {
         })?;
         n += self.loop_stats.drain(|_| {})?;
         n += self.events.drain(|_| {})?;
-        n += self.frames.drain(|_| {})?;
+        let (decoded, buf) = (&self.decoded, &mut self.decoded_buf);
+        n += self.frames.drain(|f| {
+            if let Some(channel) = decoded {
+                buf.clear();
+                if serde_json::to_writer(&mut *buf, &DecodedFrameRecord::from(f)).is_ok() {
+                    channel.log_with_meta(
+                        buf,
+                        PartialMetadata {
+                            log_time: Some(f.t_ns),
+                        },
+                    );
+                }
+            }
+        })?;
         if let Some(mcap) = &self.mcap {
             n += usize::from(
                 self.config

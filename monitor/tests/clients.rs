@@ -531,6 +531,7 @@ fn check_recording(path: &Path, prefix: &str, expected: &[(String, u64)]) {
         ("events", "balanced.EventSample.v1"),
         ("sim/truth", "balanced.TruthSample.v1"),
         ("frames", "balanced.FrameSample.v1"),
+        ("frames/decoded", "balanced.DecodedFrame.v1"),
     ];
     assert_eq!(rec.channels.len(), wanted.len(), "{:#?}", rec.channels);
     for (service, schema) in wanted {
@@ -551,6 +552,17 @@ fn check_recording(path: &Path, prefix: &str, expected: &[(String, u64)]) {
             assert_eq!(c.messages, *n, "{service}: statistics count");
         }
     }
+    // Every frame is also on the decoded channel.
+    let decoded = rec
+        .channels
+        .iter()
+        .find(|c| c.topic == topic("frames/decoded"));
+    assert_eq!(
+        decoded.map(|c| c.messages),
+        Some(rec.frames.len() as u64),
+        "{:#?}",
+        rec.channels
+    );
     let lens = [
         ("state", rec.states.len()),
         ("observer", rec.observers.len()),

@@ -10,10 +10,11 @@ use std::time::Duration;
 
 use daemon::config::DaemonConfig;
 use daemon::control_loop::{is_sensor_reading, ControlLoop, Input, Sink};
-use daemon::frames::frame_of;
 use daemon::rt::{Clock, Tick};
 use daemon::safety::Request;
-use drivers::{BusState, BusStats, CanBus, CanFrame, Message, NodeMap, RecvError, SendError};
+use drivers::{
+    frame_of, BusState, BusStats, CanBus, CanFrame, Message, NodeMap, RecvError, SendError,
+};
 use ipc_types::{
     EventSample, FrameDirection, FrameSample, LoopInput, ObserverSample, StateSample,
     NO_SENSOR_FRAME,

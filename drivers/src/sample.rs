@@ -1,8 +1,10 @@
-//! A CAN frame as a [`FrameSample`] and back: the loop hands every frame it takes off the bus
-//! or writes as a sample; a replay turns the recorded samples into frames again.
+//! A CAN frame as a [`FrameSample`] and back: the daemon's loop hands every frame it takes off
+//! the bus or writes as a sample; a replay and a log viewer turn the recorded samples into
+//! frames again.
 
-use drivers::CanFrame;
 use ipc_types::{FrameDirection, FrameSample};
+
+use crate::{CanFrame, CanId, FrameError};
 
 /// The payload of one frame the loop received or sent: frame number `seq`, taken off the bus
 /// or written at `t_ns`, in control period `period`. Plain stores: it runs in the cycle.
@@ -31,11 +33,11 @@ pub fn frame_sample(
 }
 
 /// The frame a [`FrameSample`] holds (the inverse of [`frame_sample`]), for a replay.
-pub fn frame_of(sample: &FrameSample) -> Result<CanFrame, drivers::FrameError> {
+pub fn frame_of(sample: &FrameSample) -> Result<CanFrame, FrameError> {
     let id = if sample.extended != 0 {
-        drivers::CanId::extended(sample.id)?
+        CanId::extended(sample.id)?
     } else {
-        drivers::CanId::standard(u16::try_from(sample.id).unwrap_or(u16::MAX))?
+        CanId::standard(u16::try_from(sample.id).unwrap_or(u16::MAX))?
     };
     if sample.rtr != 0 {
         CanFrame::new_remote(id, sample.dlc)
