@@ -6,7 +6,8 @@
 use std::collections::BTreeMap;
 
 use drivers::{frame_of, Message};
-use ipc_types::{FrameDirection, FrameSample};
+use ipc_types::FrameSample;
+use records::FrameRecord;
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
@@ -44,13 +45,8 @@ pub struct DecodedFrameRecord {
 
 impl From<&FrameSample> for DecodedFrameRecord {
     fn from(f: &FrameSample) -> Self {
-        let direction = FrameDirection::try_from(f.direction)
-            .map_or_else(|e| format!("unknown({})", e.code), |d| d.name().to_string());
-        let id_hex = if f.extended != 0 {
-            format!("{:08X}", f.id)
-        } else {
-            format!("{:03X}", f.id)
-        };
+        // The raw frame's record names the direction and writes the id as candump does.
+        let raw = FrameRecord::from(f);
         let decoded = frame_of(f)
             .map_err(|e| e.to_string())
             .and_then(|frame| Message::decode_any_node(&frame).map_err(|e| e.to_string()));
@@ -71,8 +67,8 @@ impl From<&FrameSample> for DecodedFrameRecord {
             seq: f.seq,
             t_ns: f.t_ns,
             period: f.period,
-            direction,
-            id_hex,
+            direction: raw.direction_name,
+            id_hex: raw.id_hex,
             node,
             message,
             request: f.rtr != 0,
@@ -86,6 +82,7 @@ impl From<&FrameSample> for DecodedFrameRecord {
 mod tests {
     use super::*;
     use drivers::{frame_sample, CanFrame, CanId, NodeId};
+    use ipc_types::FrameDirection;
 
     fn sample(frame: &CanFrame, direction: FrameDirection) -> FrameSample {
         frame_sample(3, 1_000, 2, direction, frame)

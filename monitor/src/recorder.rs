@@ -170,11 +170,22 @@ pub fn record_channel<T: Recorded>(
     topic: &str,
     service: &str,
 ) -> Result<Arc<RawChannel>, MonitorError> {
-    let schema = Schema::new(T::SCHEMA_NAME, "jsonschema", schema_bytes::<T::Record>());
+    json_channel::<T::Record>(ctx, topic, T::SCHEMA_NAME, ("service", service))
+}
+
+/// A channel of JSON messages of record `R` with its JSON schema named `schema_name`, and one
+/// metadata entry.
+fn json_channel<R: schemars::JsonSchema>(
+    ctx: &Arc<Context>,
+    topic: &str,
+    schema_name: &str,
+    (key, value): (&str, &str),
+) -> Result<Arc<RawChannel>, MonitorError> {
+    let schema = Schema::new(schema_name, "jsonschema", schema_bytes::<R>());
     ctx.channel_builder(topic.to_string())
         .schema(schema)
         .message_encoding("json")
-        .add_metadata("service", service)
+        .add_metadata(key, value)
         .build_raw()
         .map_err(|e| MonitorError::Mcap {
             detail: format!("channel {topic}: {e}"),
@@ -400,22 +411,12 @@ impl Recording {
         if self.frames.retry(node, names, ctx)? {
             attached.push(self.frames.summary.topic.clone());
             if self.decoded.is_none() {
-                let topic = topic_name(names.prefix(), DECODED_SERVICE);
-                let schema = Schema::new(
+                self.decoded = Some(json_channel::<DecodedFrameRecord>(
+                    ctx,
+                    &topic_name(names.prefix(), DECODED_SERVICE),
                     DECODED_SCHEMA,
-                    "jsonschema",
-                    schema_bytes::<DecodedFrameRecord>(),
-                );
-                let channel = ctx
-                    .channel_builder(topic.clone())
-                    .schema(schema)
-                    .message_encoding("json")
-                    .add_metadata("decoded_from", &names.frames())
-                    .build_raw()
-                    .map_err(|e| MonitorError::Mcap {
-                        detail: format!("channel {topic}: {e}"),
-                    })?;
-                self.decoded = Some(channel);
+                    ("decoded_from", &names.frames()),
+                )?);
             }
         }
         if self.config.retry(node, names)? {
