@@ -30,6 +30,8 @@ pub const IMU_YAW_ID: u16 = 0x101;
 
 /// CANSimple command identifiers used by this system (lower 5 bits of the CAN id).
 pub mod cmd {
+    /// Request / answer: protocol, hardware and firmware version.
+    pub const GET_VERSION: u8 = 0x00;
     /// Cyclic status from the drive.
     pub const HEARTBEAT: u8 = 0x01;
     /// Emergency stop: the axis disarms.
@@ -44,9 +46,15 @@ pub mod cmd {
     pub const SET_CONTROLLER_MODE: u8 = 0x0B;
     /// Torque set-point in Nm (motor side). Also feeds the axis watchdog.
     pub const SET_INPUT_TORQUE: u8 = 0x0E;
+    /// Cyclic (or requested): Iq set-point and measured Iq, A.
+    pub const GET_IQ: u8 = 0x14;
+    /// Cyclic (or requested): FET and motor temperature, °C.
+    pub const GET_TEMPERATURE: u8 = 0x15;
+    /// Cyclic (or requested): DC bus voltage, V, and current, A.
+    pub const GET_BUS_VOLTAGE_CURRENT: u8 = 0x17;
     /// Clear the axis errors.
     pub const CLEAR_ERRORS: u8 = 0x18;
-    /// Request / answer: torque target and estimate.
+    /// Cyclic (or requested): torque target and estimate, N·m.
     pub const GET_TORQUES: u8 = 0x1C;
 }
 

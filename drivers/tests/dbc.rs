@@ -24,6 +24,27 @@ fn samples() -> Vec<Message> {
         let node = NodeId::new(raw).unwrap();
         let k = raw as f32;
         v.extend([
+            Message::Version {
+                node,
+                protocol: 2,
+                hw: [4, 4, 58],
+                fw: [0, 6, 10 + raw, 1],
+            },
+            Message::Iq {
+                node,
+                setpoint_a: 7.25 + k,
+                measured_a: -6.875 + k,
+            },
+            Message::Temperature {
+                node,
+                fet_c: 41.5 + k,
+                motor_c: 63.25 + k,
+            },
+            Message::BusVoltageCurrent {
+                node,
+                voltage_v: 23.875 + k,
+                current_a: -1.625 + k,
+            },
             Message::Heartbeat {
                 node,
                 axis_error: 0x0100_0801,
@@ -183,7 +204,7 @@ fn every_codec_frame_is_in_the_dbc_and_vice_versa() {
     let mut sorted = in_dbc.clone();
     sorted.sort_unstable();
     assert_eq!(sorted, from_codec.keys().copied().collect::<Vec<_>>());
-    assert_eq!(in_dbc.len(), 20, "9 drive frames x 2 nodes + 2 IMU frames");
+    assert_eq!(in_dbc.len(), 28, "13 drive frames x 2 nodes + 2 IMU frames");
 }
 
 #[test]

@@ -108,6 +108,34 @@ wire_enum! {
         /// A command frame for our drives that this daemon did not send: another controller is
         /// on the bus (a fault while armed; arming refused while it is heard).
         ForeignController = 15,
+        /// The battery is low: a warning, tracking stopped, or a controlled stop
+        /// ([`HealthLevel`]).
+        LowBattery = 16,
+        /// A drive's FET or motor is hot: torque derated, or tracking stopped.
+        OverTemperature = 17,
+        /// A drive's torque estimate or measured Iq disagrees with its command: a stalled or
+        /// disconnected motor.
+        MotorStall = 18,
+        /// A drive's telemetry (bus voltage, temperatures, Iq, torques) stopped arriving.
+        TelemetryStale = 19,
+        /// Battery, temperatures and telemetry are back within their limits.
+        HealthRecovered = 20,
+    }
+}
+
+wire_enum! {
+    /// How the robot's health (battery, temperatures, telemetry) limits what it may do, the
+    /// worst first reached (docs/reliability.md, "Drive and battery health").
+    HealthLevel: "health level" {
+        /// Within every limit.
+        Ok = 0,
+        /// Past a warning threshold (or torque derated): everything still allowed.
+        Warn = 1,
+        /// Tracking stopped: the reference ramps to rest, the robot keeps balancing; arm and
+        /// velocity commands refused until the level recovers.
+        Limp = 2,
+        /// A controlled stop: ramp to rest, then idle.
+        Stop = 3,
     }
 }
 
@@ -393,6 +421,59 @@ pub struct TruthSample {
     /// Wheel torques the plant applies, N·m.
     pub tau_right: f64,
     pub tau_left: f64,
+}
+
+/// One wheel drive's telemetry as last received (drive units: V, A, °C, motor-side N·m), and
+/// what the daemon made of it. Values never received are 0 with their age at `u32::MAX`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+pub struct DriveHealth {
+    /// Get_Bus_Voltage_Current.
+    pub bus_voltage_v: f32,
+    pub bus_current_a: f32,
+    /// Get_Temperature.
+    pub fet_temp_c: f32,
+    pub motor_temp_c: f32,
+    /// Get_Iq.
+    pub iq_setpoint_a: f32,
+    pub iq_measured_a: f32,
+    /// Get_Torques.
+    pub torque_target_nm: f32,
+    pub torque_estimate_nm: f32,
+    /// The torque set-point this daemon sent last, motor side, N·m.
+    pub torque_command_nm: f32,
+    /// The factor the temperature derating applies to this wheel's torque limit, 0–1.
+    pub derate: f32,
+    /// Age of the oldest of the four telemetry messages, ms, saturating; `u32::MAX` when one
+    /// was never received.
+    pub oldest_ms: u32,
+    /// Get_Version's firmware major, minor, revision, unreleased; zeros until it answered.
+    pub fw: [u8; 4],
+}
+
+/// The robot's health, a few tens of times a second.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("balanced::HealthSample.v1")]
+pub struct HealthSample {
+    pub seq: u64,
+    /// CLOCK_MONOTONIC of the control period it was taken in, ns.
+    pub t_ns: u64,
+    /// Right and left drive.
+    pub drives: [DriveHealth; 2],
+    /// The battery voltage the protections judge: the drives' bus voltages, low-pass
+    /// filtered, V.
+    pub battery_v: f32,
+    /// Current drawn from the battery, the drives' bus currents summed, A.
+    pub battery_current_a: f32,
+    /// State of charge estimated from voltage and current, 0–1.
+    pub soc: f32,
+    /// [`HealthLevel`] codes: the battery's, the temperatures', and the overall one (the
+    /// worst, with stale telemetry counted as [`HealthLevel::Limp`]).
+    pub battery_level: u8,
+    pub thermal_level: u8,
+    pub level: u8,
+    pub reserved: [u8; 1],
 }
 
 /// One CAN frame the control loop took off the bus or wrote to it.

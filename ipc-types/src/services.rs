@@ -12,8 +12,8 @@ use iceoryx2::service::port_factory::{publish_subscribe, request_response};
 use thiserror::Error;
 
 use crate::payloads::{
-    CommandRequest, CommandResponse, EventSample, FrameSample, LoopStatsSample, ObserverSample,
-    StateSample, TruthSample,
+    CommandRequest, CommandResponse, EventSample, FrameSample, HealthSample, LoopStatsSample,
+    ObserverSample, StateSample, TruthSample,
 };
 use crate::root::{IpcRoot, RootError};
 
@@ -108,6 +108,10 @@ impl ServiceNames {
     pub fn frames(&self) -> String {
         format!("{}/frames", self.prefix)
     }
+    /// Daemon: [`HealthSample`] a few tens of times a second.
+    pub fn health(&self) -> String {
+        format!("{}/health", self.prefix)
+    }
     /// Daemon: [`EventSample`] on every transition.
     pub fn events(&self) -> String {
         format!("{}/events", self.prefix)
@@ -150,6 +154,7 @@ macro_rules! topic {
 topic!(StateSample, 1, state);
 topic!(ObserverSample, 1, observer);
 topic!(LoopStatsSample, 1, loop_stats);
+topic!(HealthSample, 1, health);
 topic!(EventSample, EVENT_HISTORY, events);
 topic!(TruthSample, 1, truth);
 

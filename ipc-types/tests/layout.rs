@@ -109,6 +109,33 @@ fn truth_sample_layout() {
 }
 
 #[test]
+fn health_sample_layout() {
+    assert_eq!(size_of::<DriveHealth>(), 48);
+    assert_eq!(offset_of!(DriveHealth, derate), 36);
+    assert_eq!(offset_of!(DriveHealth, oldest_ms), 40);
+    assert_eq!(offset_of!(DriveHealth, fw), 44);
+    assert_eq!(size_of::<HealthSample>(), 128);
+    assert_eq!(align_of::<HealthSample>(), 8);
+    assert_eq!(offset_of!(HealthSample, drives), 16);
+    assert_eq!(offset_of!(HealthSample, battery_v), 112);
+    assert_eq!(offset_of!(HealthSample, soc), 120);
+    assert_eq!(offset_of!(HealthSample, battery_level), 124);
+    assert_eq!(offset_of!(HealthSample, level), 126);
+    assert_eq!(type_name::<HealthSample>(), "balanced::HealthSample.v1");
+    let names = ServiceNames::new("balanced").unwrap();
+    assert_eq!(HealthSample::service_name(&names), "balanced/health");
+    let levels: Vec<(u8, &str)> = HealthLevel::ALL
+        .iter()
+        .map(|l| (l.code(), l.name()))
+        .collect();
+    assert_eq!(levels, [(0, "Ok"), (1, "Warn"), (2, "Limp"), (3, "Stop")]);
+    assert_eq!(
+        HealthLevel::try_from(4).unwrap_err().to_string(),
+        "unknown health level code 4"
+    );
+}
+
+#[test]
 fn frame_sample_layout() {
     assert_eq!(size_of::<FrameSample>(), 40);
     assert_eq!(align_of::<FrameSample>(), 8);
@@ -185,12 +212,17 @@ fn wire_codes_are_pinned_and_unknown_codes_rejected() {
             (13, "Arm"),
             (14, "Armed"),
             (15, "ForeignController"),
+            (16, "LowBattery"),
+            (17, "OverTemperature"),
+            (18, "MotorStall"),
+            (19, "TelemetryStale"),
+            (20, "HealthRecovered"),
         ]
     );
     for code in 0..=u8::MAX {
         match Cause::try_from(code) {
             Ok(c) => assert_eq!(c.code(), code),
-            Err(e) => assert!(code > 15 && e.to_string() == format!("unknown cause code {code}")),
+            Err(e) => assert!(code > 20 && e.to_string() == format!("unknown cause code {code}")),
         }
     }
     assert_eq!(CommandKind::try_from(4), Ok(CommandKind::SetVelocity));

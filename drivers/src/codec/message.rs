@@ -16,6 +16,22 @@ use crate::frame::{CanFrame, CanId, CLASSIC_MAX_LEN};
 /// to wheel units with [`crate::units::WheelDrive`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Message {
+    /// Controller → drive, RTR (0x00): ask for [`Message::Version`].
+    GetVersion {
+        /// Target node.
+        node: NodeId,
+    },
+    /// Drive → controller (0x00): answer to [`Message::GetVersion`].
+    Version {
+        /// Sending node.
+        node: NodeId,
+        /// CANSimple protocol version (2 for firmware 0.6).
+        protocol: u8,
+        /// Hardware major, minor, variant.
+        hw: [u8; 3],
+        /// Firmware major, minor, revision, and 1 for an unreleased build.
+        fw: [u8; 4],
+    },
     /// Drive → controller, cyclic (0x01).
     Heartbeat {
         /// Sending node.
@@ -85,6 +101,48 @@ pub enum Message {
         /// Motor-side torque, Nm.
         torque_nm: f32,
     },
+    /// Controller → drive, RTR (0x14): ask for [`Message::Iq`].
+    GetIq {
+        /// Target node.
+        node: NodeId,
+    },
+    /// Drive → controller (0x14), cyclic or answer: the current controller's Iq.
+    Iq {
+        /// Sending node.
+        node: NodeId,
+        /// Iq set-point, A.
+        setpoint_a: f32,
+        /// Iq measured, A.
+        measured_a: f32,
+    },
+    /// Controller → drive, RTR (0x15): ask for [`Message::Temperature`].
+    GetTemperature {
+        /// Target node.
+        node: NodeId,
+    },
+    /// Drive → controller (0x15), cyclic or answer.
+    Temperature {
+        /// Sending node.
+        node: NodeId,
+        /// Power stage (FET) temperature, °C.
+        fet_c: f32,
+        /// Motor thermistor temperature, °C.
+        motor_c: f32,
+    },
+    /// Controller → drive, RTR (0x17): ask for [`Message::BusVoltageCurrent`].
+    GetBusVoltageCurrent {
+        /// Target node.
+        node: NodeId,
+    },
+    /// Drive → controller (0x17), cyclic or answer: the drive's DC bus.
+    BusVoltageCurrent {
+        /// Sending node.
+        node: NodeId,
+        /// DC bus voltage, V.
+        voltage_v: f32,
+        /// DC bus current, A (positive drawn from the battery).
+        current_a: f32,
+    },
     /// Controller → drive (0x18).
     ClearErrors {
         /// Target node.
@@ -97,7 +155,7 @@ pub enum Message {
         /// Target node.
         node: NodeId,
     },
-    /// Drive → controller (0x1C).
+    /// Drive → controller (0x1C), cyclic or answer.
     Torques {
         /// Sending node.
         node: NodeId,
@@ -196,7 +254,15 @@ impl Message {
     pub const fn node(&self) -> Option<NodeId> {
         use Message::*;
         match *self {
-            Heartbeat { node, .. }
+            GetVersion { node }
+            | Version { node, .. }
+            | GetIq { node }
+            | Iq { node, .. }
+            | GetTemperature { node }
+            | Temperature { node, .. }
+            | GetBusVoltageCurrent { node }
+            | BusVoltageCurrent { node, .. }
+            | Heartbeat { node, .. }
             | Estop { node }
             | GetError { node }
             | Error { node, .. }
@@ -227,6 +293,21 @@ impl Message {
                 estimate_nm: b,
                 ..
             }
+            | Iq {
+                setpoint_a: a,
+                measured_a: b,
+                ..
+            }
+            | Temperature {
+                fet_c: a,
+                motor_c: b,
+                ..
+            }
+            | BusVoltageCurrent {
+                voltage_v: a,
+                current_a: b,
+                ..
+            }
             | ImuPitch {
                 pitch_rad: a,
                 pitch_rate_rad_s: b,
@@ -244,7 +325,41 @@ impl Message {
     pub fn encode(&self) -> CanFrame {
         use Message::*;
         let std = |node: NodeId, c: u8| CanId::Standard(node.can_id(c));
+        let two_floats = |node: NodeId, c: u8, a: f32, b: f32| {
+            CanFrame::from_parts(std(node, c), 8, two_words(a.to_bits(), b.to_bits()))
+        };
         match *self {
+            GetVersion { node } => CanFrame::remote_const(std(node, cmd::GET_VERSION)),
+            Version {
+                node,
+                protocol,
+                hw,
+                fw,
+            } => CanFrame::from_parts(
+                std(node, cmd::GET_VERSION),
+                8,
+                [protocol, hw[0], hw[1], hw[2], fw[0], fw[1], fw[2], fw[3]],
+            ),
+            GetIq { node } => CanFrame::remote_const(std(node, cmd::GET_IQ)),
+            Iq {
+                node,
+                setpoint_a,
+                measured_a,
+            } => two_floats(node, cmd::GET_IQ, setpoint_a, measured_a),
+            GetTemperature { node } => CanFrame::remote_const(std(node, cmd::GET_TEMPERATURE)),
+            Temperature {
+                node,
+                fet_c,
+                motor_c,
+            } => two_floats(node, cmd::GET_TEMPERATURE, fet_c, motor_c),
+            GetBusVoltageCurrent { node } => {
+                CanFrame::remote_const(std(node, cmd::GET_BUS_VOLTAGE_CURRENT))
+            }
+            BusVoltageCurrent {
+                node,
+                voltage_v,
+                current_a,
+            } => two_floats(node, cmd::GET_BUS_VOLTAGE_CURRENT, voltage_v, current_a),
             Heartbeat {
                 node,
                 axis_error,
@@ -309,11 +424,7 @@ impl Message {
                 node,
                 target_nm,
                 estimate_nm,
-            } => CanFrame::from_parts(
-                std(node, cmd::GET_TORQUES),
-                8,
-                two_words(target_nm.to_bits(), estimate_nm.to_bits()),
-            ),
+            } => two_floats(node, cmd::GET_TORQUES, target_nm, estimate_nm),
             ImuPitch {
                 pitch_rad,
                 pitch_rate_rad_s,
@@ -386,7 +497,50 @@ impl Message {
         // Requests: RTR of any DLC, or an empty data frame.
         let is_request = rtr || len == 0;
 
+        let two_floats = |a: &'static str, b: &'static str| -> Result<(f32, f32), DecodeError> {
+            need(8)?;
+            Ok((f32_at(d, 0, a)?, f32_at(d, 4, b)?))
+        };
         match c {
+            cmd::GET_VERSION if is_request => Ok(Message::GetVersion { node }),
+            cmd::GET_VERSION => {
+                need(8)?;
+                Ok(Message::Version {
+                    node,
+                    protocol: d[0],
+                    hw: [d[1], d[2], d[3]],
+                    fw: [d[4], d[5], d[6], d[7]],
+                })
+            }
+            cmd::GET_IQ if is_request => Ok(Message::GetIq { node }),
+            cmd::GET_IQ => {
+                let (setpoint_a, measured_a) = two_floats("Iq_Setpoint", "Iq_Measured")?;
+                Ok(Message::Iq {
+                    node,
+                    setpoint_a,
+                    measured_a,
+                })
+            }
+            cmd::GET_TEMPERATURE if is_request => Ok(Message::GetTemperature { node }),
+            cmd::GET_TEMPERATURE => {
+                let (fet_c, motor_c) = two_floats("FET_Temperature", "Motor_Temperature")?;
+                Ok(Message::Temperature {
+                    node,
+                    fet_c,
+                    motor_c,
+                })
+            }
+            cmd::GET_BUS_VOLTAGE_CURRENT if is_request => {
+                Ok(Message::GetBusVoltageCurrent { node })
+            }
+            cmd::GET_BUS_VOLTAGE_CURRENT => {
+                let (voltage_v, current_a) = two_floats("Bus_Voltage", "Bus_Current")?;
+                Ok(Message::BusVoltageCurrent {
+                    node,
+                    voltage_v,
+                    current_a,
+                })
+            }
             cmd::HEARTBEAT => {
                 need(7)?;
                 Ok(Message::Heartbeat {
@@ -454,11 +608,11 @@ impl Message {
             }
             cmd::GET_TORQUES if is_request => Ok(Message::GetTorques { node }),
             cmd::GET_TORQUES => {
-                need(8)?;
+                let (target_nm, estimate_nm) = two_floats("Torque_Target", "Torque_Estimate")?;
                 Ok(Message::Torques {
                     node,
-                    target_nm: f32_at(d, 0, "Torque_Target")?,
-                    estimate_nm: f32_at(d, 4, "Torque_Estimate")?,
+                    target_nm,
+                    estimate_nm,
                 })
             }
             _ => Err(DecodeError::UnknownCommand {

@@ -146,8 +146,8 @@ impl NodeMap {
     /// The identifiers a node consumes when it is the controller, for kernel receive filters:
     /// drive status and IMU, and the commands to its drives, so that another controller's
     /// frames are heard (a SocketCAN socket never receives its own, an shm endpoint neither).
-    pub fn controller_rx_ids(&self) -> [u16; 20] {
-        let mut ids = [0u16; 20];
+    pub fn controller_rx_ids(&self) -> [u16; 28] {
+        let mut ids = [0u16; 28];
         let mut i = 0;
         for node in [self.right, self.left] {
             for c in [
@@ -155,6 +155,10 @@ impl NodeMap {
                 cmd::GET_ERROR,
                 cmd::GET_ENCODER_ESTIMATES,
                 cmd::GET_TORQUES,
+                cmd::GET_VERSION,
+                cmd::GET_IQ,
+                cmd::GET_TEMPERATURE,
+                cmd::GET_BUS_VOLTAGE_CURRENT,
                 cmd::ESTOP,
                 cmd::SET_AXIS_STATE,
                 cmd::SET_CONTROLLER_MODE,
@@ -165,14 +169,14 @@ impl NodeMap {
                 i += 1;
             }
         }
-        ids[18] = IMU_PITCH_ID;
-        ids[19] = IMU_YAW_ID;
+        ids[26] = IMU_PITCH_ID;
+        ids[27] = IMU_YAW_ID;
         ids
     }
 
     /// The identifiers a simulated drive pair consumes (commands and requests to both nodes).
-    pub fn drives_rx_ids(&self) -> [u16; 16] {
-        let mut ids = [0u16; 16];
+    pub fn drives_rx_ids(&self) -> [u16; 24] {
+        let mut ids = [0u16; 24];
         let mut i = 0;
         for node in [self.right, self.left] {
             for c in [
@@ -184,6 +188,10 @@ impl NodeMap {
                 cmd::SET_INPUT_TORQUE,
                 cmd::CLEAR_ERRORS,
                 cmd::GET_TORQUES,
+                cmd::GET_VERSION,
+                cmd::GET_IQ,
+                cmd::GET_TEMPERATURE,
+                cmd::GET_BUS_VOLTAGE_CURRENT,
             ] {
                 ids[i] = node.can_id(c);
                 i += 1;

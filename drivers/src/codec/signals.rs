@@ -7,7 +7,7 @@ use super::node_map::{NodeMap, OdriveFirmware};
 use crate::{CanFrame, CanId};
 
 /// The most signals one message carries.
-pub const MAX_SIGNALS: usize = 4;
+pub const MAX_SIGNALS: usize = 8;
 
 /// A message's signals: DBC signal name and physical value, in the DBC's order.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -36,6 +36,10 @@ impl Message {
     pub const fn dbc_name(&self) -> &'static str {
         use Message::*;
         match self {
+            GetVersion { .. } | Version { .. } => "Get_Version",
+            GetIq { .. } | Iq { .. } => "Get_Iq",
+            GetTemperature { .. } | Temperature { .. } => "Get_Temperature",
+            GetBusVoltageCurrent { .. } | BusVoltageCurrent { .. } => "Get_Bus_Voltage_Current",
             Heartbeat { .. } => "Heartbeat",
             Estop { .. } => "Estop",
             GetError { .. } | Error { .. } => "Get_Error",
@@ -54,6 +58,38 @@ impl Message {
     pub fn signals(&self) -> Signals {
         use Message::*;
         match *self {
+            Version {
+                protocol, hw, fw, ..
+            } => Signals::of(&[
+                ("Protocol_Version", f64::from(protocol)),
+                ("Hw_Version_Major", f64::from(hw[0])),
+                ("Hw_Version_Minor", f64::from(hw[1])),
+                ("Hw_Version_Variant", f64::from(hw[2])),
+                ("Fw_Version_Major", f64::from(fw[0])),
+                ("Fw_Version_Minor", f64::from(fw[1])),
+                ("Fw_Version_Revision", f64::from(fw[2])),
+                ("Fw_Version_Unreleased", f64::from(fw[3])),
+            ]),
+            Iq {
+                setpoint_a,
+                measured_a,
+                ..
+            } => Signals::of(&[
+                ("Iq_Setpoint", f64::from(setpoint_a)),
+                ("Iq_Measured", f64::from(measured_a)),
+            ]),
+            Temperature { fet_c, motor_c, .. } => Signals::of(&[
+                ("FET_Temperature", f64::from(fet_c)),
+                ("Motor_Temperature", f64::from(motor_c)),
+            ]),
+            BusVoltageCurrent {
+                voltage_v,
+                current_a,
+                ..
+            } => Signals::of(&[
+                ("Bus_Voltage", f64::from(voltage_v)),
+                ("Bus_Current", f64::from(current_a)),
+            ]),
             Heartbeat {
                 axis_error,
                 axis_state,
@@ -121,9 +157,14 @@ impl Message {
                 ("Yaw", f64::from(yaw_rad)),
                 ("Yaw_Rate", f64::from(yaw_rate_rad_s)),
             ]),
-            Estop { .. } | GetError { .. } | GetEncoderEstimates { .. } | GetTorques { .. } => {
-                Signals::of(&[])
-            }
+            Estop { .. }
+            | GetError { .. }
+            | GetEncoderEstimates { .. }
+            | GetTorques { .. }
+            | GetVersion { .. }
+            | GetIq { .. }
+            | GetTemperature { .. }
+            | GetBusVoltageCurrent { .. } => Signals::of(&[]),
         }
     }
 

@@ -159,10 +159,63 @@ fn rx_id_sets() {
     assert_eq!(
         map.controller_rx_ids(),
         [
-            0x001, 0x003, 0x009, 0x01C, 0x002, 0x007, 0x00B, 0x00E, 0x018, 0x021, 0x023, 0x029,
-            0x03C, 0x022, 0x027, 0x02B, 0x02E, 0x038, 0x100, 0x101
+            0x001, 0x003, 0x009, 0x01C, 0x000, 0x014, 0x015, 0x017, 0x002, 0x007, 0x00B, 0x00E,
+            0x018, 0x021, 0x023, 0x029, 0x03C, 0x020, 0x034, 0x035, 0x037, 0x022, 0x027, 0x02B,
+            0x02E, 0x038, 0x100, 0x101
         ]
     );
     assert!(map.drives_rx_ids().contains(&0x02E));
     assert!(!map.drives_rx_ids().contains(&0x001));
+    for request in [0x000, 0x014, 0x015, 0x017, 0x020, 0x034, 0x035, 0x037] {
+        assert!(map.drives_rx_ids().contains(&request), "{request:#05x}");
+    }
+}
+
+#[test]
+fn telemetry_requests_and_answers() {
+    let map = NodeMap::default();
+    for (request, id) in [
+        (Message::GetVersion { node: n(1) }, 0x020),
+        (Message::GetIq { node: n(1) }, 0x034),
+        (Message::GetTemperature { node: n(0) }, 0x015),
+        (Message::GetBusVoltageCurrent { node: n(0) }, 0x017),
+    ] {
+        let f = request.encode();
+        assert!(f.is_remote(), "{request:?}");
+        assert_eq!(f.id(), CanId::Standard(id));
+        assert_eq!(Message::decode(&f, &map), Ok(request));
+    }
+    let v = CanFrame::new_data(CanId::Standard(0x020), &[2, 4, 4, 58, 0, 6, 11, 0]).unwrap();
+    assert_eq!(
+        Message::decode(&v, &map),
+        Ok(Message::Version {
+            node: n(1),
+            protocol: 2,
+            hw: [4, 4, 58],
+            fw: [0, 6, 11, 0]
+        })
+    );
+    let mut d = [0u8; 8];
+    d[..4].copy_from_slice(&24.5f32.to_le_bytes());
+    d[4..].copy_from_slice(&f32::NAN.to_le_bytes());
+    assert_eq!(
+        Message::decode(
+            &CanFrame::new_data(CanId::Standard(0x017), &d).unwrap(),
+            &map
+        ),
+        Err(DecodeError::NonFinite {
+            field: "Bus_Current"
+        })
+    );
+    assert_eq!(
+        Message::decode(
+            &CanFrame::new_data(CanId::Standard(0x015), &d[..6]).unwrap(),
+            &map
+        ),
+        Err(DecodeError::WrongDlc {
+            id: 0x015,
+            expected: 8,
+            got: 6
+        })
+    );
 }
