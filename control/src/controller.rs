@@ -92,6 +92,8 @@ pub struct Controller {
     observer_enabled: bool,
     vc_prev: Option<f64>,
     vc_dot: f64,
+    /// Right and left wheel's share of `limits.torque_per_wheel_nm`, 0–1 (derating).
+    torque_scale: [f64; 2],
 }
 
 impl Controller {
@@ -113,6 +115,7 @@ impl Controller {
             observer_enabled: true,
             vc_prev: None,
             vc_dot: 0.0,
+            torque_scale: [1.0, 1.0],
         }
     }
 
@@ -136,6 +139,19 @@ impl Controller {
 
     pub fn period(&self) -> f64 {
         self.h
+    }
+
+    /// From the next step on, each wheel (right, left) may use this fraction of
+    /// `limits.torque_per_wheel_nm`, clamped to 0–1: a hot motor's derated torque. The observer
+    /// sees the limited torques, as it does at the full limit.
+    pub fn set_torque_scale(&mut self, scale: [f64; 2]) {
+        self.torque_scale = scale.map(|k| {
+            if k.is_finite() {
+                k.clamp(0.0, 1.0)
+            } else {
+                0.0
+            }
+        });
     }
 
     /// Forgets the past: the next step starts the observer at D̂ = 0 and v̇_c at 0.
@@ -199,7 +215,8 @@ impl Controller {
             g.k4,
         );
 
-        let wheels = WheelTorques::split(c_th, c_de, self.limits.torque_per_wheel_nm);
+        let limit = self.limits.torque_per_wheel_nm;
+        let wheels = WheelTorques::split_within(c_th, c_de, self.torque_scale.map(|k| k * limit));
         let applied = wheels.applied();
         if self.observer_enabled {
             self.observer

@@ -9,6 +9,7 @@
 //! the `settings` crate, the offline simulator and the baselines live in `sim`, and binaries own
 //! clocks, buses and threads.
 
+pub mod battery;
 pub mod compensated;
 pub mod config;
 pub mod controller;

@@ -109,6 +109,16 @@ pub enum Profile {
     Table(VelocityTable),
 }
 
+/// Coming to rest: (v, ω) fall linearly from (v0, ω0) at `t0` to zero at `t1`, together, so
+/// that the reference stays on the arc it was on.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Ramp {
+    t0: f64,
+    t1: f64,
+    v0: f64,
+    omega0: f64,
+}
+
 /// The reference robot of (6): a pose integrated along a velocity profile.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Reference {
@@ -116,6 +126,8 @@ pub struct Reference {
     pose: Pose,
     t: f64,
     cursor: usize,
+    /// Overrides the profile once the reference is told to come to rest.
+    ramp: Option<Ramp>,
 }
 
 impl Reference {
@@ -125,6 +137,7 @@ impl Reference {
             pose: start,
             t: 0.0,
             cursor: 0,
+            ramp: None,
         }
     }
 
@@ -157,14 +170,61 @@ impl Reference {
     }
 
     fn velocity(&mut self, t: f64) -> (f64, f64, f64, f64) {
+        if let Some(Ramp { t0, t1, v0, omega0 }) = self.ramp {
+            if t >= t1 {
+                return (0.0, 0.0, 0.0, 0.0);
+            }
+            let span = t1 - t0;
+            let left = ((t1 - t) / span).min(1.0);
+            return (v0 * left, omega0 * left, -v0 / span, -omega0 / span);
+        }
         match &self.profile {
             Profile::Constant { v, omega } => (*v, *omega, 0.0, 0.0),
             Profile::Table(table) => table.at(t, &mut self.cursor),
         }
     }
 
+    /// From now on, bring (v_r, ω_r) to rest at no more than `decel` m/s² and `yaw_decel`
+    /// rad/s², along the present arc. The profile is kept (nothing is freed in a control
+    /// cycle); a reference already coming to rest keeps its ramp.
+    pub fn ramp_to_rest(&mut self, decel: f64, yaw_decel: f64) {
+        if self.ramp.is_some() {
+            return;
+        }
+        let t0 = self.t;
+        let (v0, omega0, _, _) = self.velocity(t0);
+        let span = (v0.abs() / decel).max(omega0.abs() / yaw_decel);
+        self.ramp = Some(if span.is_finite() && span > 0.0 {
+            Ramp {
+                t0,
+                t1: t0 + span,
+                v0,
+                omega0,
+            }
+        } else {
+            Ramp {
+                t0,
+                t1: t0,
+                v0: 0.0,
+                omega0: 0.0,
+            }
+        });
+    }
+
+    /// Whether the reference has been told to come to rest ([`Reference::ramp_to_rest`]).
+    pub fn is_stopping(&self) -> bool {
+        self.ramp.is_some()
+    }
+
+    /// Whether the reference velocity is zero now.
+    pub fn at_rest(&mut self) -> bool {
+        let (v, omega, _, _) = self.velocity(self.t);
+        v == 0.0 && omega == 0.0
+    }
+
     /// From now on, track the constant velocity (v, ω) from the current reference pose.
     pub fn set_velocity(&mut self, v: f64, omega: f64) {
+        self.ramp = None;
         self.profile = Profile::Constant { v, omega };
     }
 
@@ -255,6 +315,46 @@ mod tests {
         assert_eq!((s.v, s.omega, s.v_dot), (0.4, 0.0, 0.0));
         // Travelled distance is the integral of v: 0.4 + 0.8 + 0.4·4 = 2.8 m of arc.
         assert!(s.pose.x.is_finite() && s.pose.y > 0.0);
+    }
+
+    #[test]
+    fn a_ramp_to_rest_stops_on_the_same_arc_within_its_deceleration() {
+        let mut r = Reference::paper_circle();
+        for _ in 0..1000 {
+            r.advance(1e-3);
+        }
+        r.ramp_to_rest(0.5, 1.0);
+        // v = 0.2 at 0.5 m/s² takes 0.4 s; ω = 0.1 at 1 rad/s² 0.1 s: the slower one rules.
+        let s = r.sample();
+        assert!((s.v - 0.2).abs() < 1e-12 && (s.omega - 0.1).abs() < 1e-12);
+        assert!((s.v_dot + 0.5).abs() < 1e-9 && (s.omega_dot + 0.25).abs() < 1e-9);
+        let mut steps = 0;
+        while !r.at_rest() {
+            let before = r.sample();
+            r.advance(1e-3);
+            let after = r.sample();
+            assert!(
+                before.v - after.v <= 0.5e-3 + 1e-12,
+                "decelerates at most 0.5 m/s²"
+            );
+            // The curvature ω/v stays the circle's while it slows.
+            if after.v > 1e-6 {
+                assert!((after.omega / after.v - 0.5).abs() < 1e-9);
+            }
+            steps += 1;
+            assert!(steps < 1000, "comes to rest");
+        }
+        assert!(
+            (400..=401).contains(&steps),
+            "{steps} steps of 1 ms for 0.4 s"
+        );
+        let p = r.sample().pose;
+        for _ in 0..1000 {
+            r.advance(1e-3);
+        }
+        assert_eq!(r.sample().pose, p, "stays at rest");
+        r.set_velocity(0.1, 0.0);
+        assert!(!r.at_rest(), "a new velocity replaces the ramp");
     }
 
     #[test]

@@ -108,9 +108,17 @@ pub struct WheelTorques {
 impl WheelTorques {
     /// The decoupling (docs/control.md, "Model (1)–(5)"): τ_right = Cθ + Cδ, τ_left = Cθ − Cδ, each within ±limit.
     pub fn split(c_theta: f64, c_delta: f64, limit: f64) -> Self {
+        Self::split_within(c_theta, c_delta, [limit, limit])
+    }
+
+    /// [`WheelTorques::split`] with a limit per wheel (right, left): a derated wheel's.
+    pub fn split_within(c_theta: f64, c_delta: f64, limits: [f64; 2]) -> Self {
         let right = c_theta + c_delta;
         let left = c_theta - c_delta;
-        let (r, l) = (right.clamp(-limit, limit), left.clamp(-limit, limit));
+        let (r, l) = (
+            right.clamp(-limits[0], limits[0]),
+            left.clamp(-limits[1], limits[1]),
+        );
         Self {
             right: r,
             left: l,

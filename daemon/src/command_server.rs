@@ -51,7 +51,13 @@ impl CommandServer {
     pub fn serve(&self, status: &LoopStatus, now_ns: u64, bounds: &ReferenceConfig) {
         while let Ok(Some(request)) = self.server.receive() {
             let refusal = status.arm_refusal(now_ns);
-            let (answer, input) = decide(request.payload(), status.mode(), refusal, bounds);
+            let (answer, input) = decide(
+                request.payload(),
+                status.mode(),
+                refusal,
+                status.velocity_refusal(),
+                bounds,
+            );
             let forwarded = match input {
                 Some(input) => self.inputs.try_send(input).is_ok(),
                 None => true,

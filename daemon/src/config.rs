@@ -14,10 +14,11 @@ use thiserror::Error;
 
 pub mod bounds;
 mod checks;
+mod health;
 
 pub use settings::daemon::{
-    BusConfig, DrivesConfig, Firmware, IpcConfig, ReferenceConfig, ReferenceKind, RtConfig,
-    SafetyConfig,
+    BatteryConfig, BusConfig, DrivesConfig, Firmware, HealthConfig, IpcConfig, ReferenceConfig,
+    ReferenceKind, RtConfig, SafetyConfig, StallConfig, TemperatureConfig,
 };
 
 use checks::{node_map, profile, validate_fields, wheel, within};
@@ -119,7 +120,11 @@ impl DaemonConfig {
                 report: Box::new(gain_report),
             });
         }
-        let bus_load = BusLoad::estimate(control.rate_hz, file.bus.bitrate);
+        let bus_load = BusLoad::estimate(
+            control.rate_hz,
+            file.bus.bitrate,
+            file.health.telemetry_period_ms,
+        );
         if bus_load.load > 1.0 {
             return Err(LoadError::BusOverload {
                 rate_hz: control.rate_hz,
@@ -169,13 +174,18 @@ impl DaemonConfig {
     }
 }
 
-/// Bus load estimate for the cyclic traffic: 2 encoder + 2 IMU frames in, 2 torque frames out.
+/// Bus load estimate: every period 2 encoder + 2 IMU frames in and 2 torque frames out; besides,
+/// each drive's heartbeat (every 100 ms, ODrive's default) and its four telemetry messages once
+/// per `health.telemetry_period_ms`, counted twice (a drive that does not send one cyclically
+/// is asked with an RTR request, and answers).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct BusLoad {
     pub frames_per_cycle: u32,
     pub bits_per_cycle: u32,
     pub cycle_time_us: f64,
-    /// Fraction of the bus the cyclic traffic occupies.
+    /// Heartbeats, telemetry and telemetry requests, frames per second.
+    pub background_frames_per_s: f64,
+    /// Fraction of the bus all of it occupies.
     pub load: f64,
 }
 
@@ -185,15 +195,24 @@ impl BusLoad {
     pub const BITS_PER_FRAME: u32 = 135;
     /// Frames per control cycle: 2 encoder estimates, 2 IMU frames, 2 torque commands.
     pub const FRAMES_PER_CYCLE: u32 = 6;
+    /// Telemetry messages per drive: bus voltage and current, temperatures, Iq, torques.
+    pub const TELEMETRY_MESSAGES: u32 = 4;
+    /// ODrive's default heartbeat interval, s.
+    pub const HEARTBEAT_INTERVAL_S: f64 = 0.1;
 
-    pub fn estimate(rate_hz: f64, bitrate: u32) -> Self {
+    pub fn estimate(rate_hz: f64, bitrate: u32, telemetry_period_ms: f64) -> Self {
         let bits = Self::BITS_PER_FRAME * Self::FRAMES_PER_CYCLE;
         let cycle_time_us = bits as f64 / bitrate as f64 * 1e6;
+        let per_drive = 2.0 * Self::TELEMETRY_MESSAGES as f64 / (telemetry_period_ms * 1e-3)
+            + 1.0 / Self::HEARTBEAT_INTERVAL_S;
+        let background_frames_per_s = 2.0 * per_drive;
+        let background_bits_per_s = background_frames_per_s * Self::BITS_PER_FRAME as f64;
         Self {
             frames_per_cycle: Self::FRAMES_PER_CYCLE,
             bits_per_cycle: bits,
             cycle_time_us,
-            load: cycle_time_us * 1e-6 * rate_hz,
+            background_frames_per_s,
+            load: cycle_time_us * 1e-6 * rate_hz + background_bits_per_s / bitrate as f64,
         }
     }
 }

@@ -11,16 +11,24 @@ use drivers::{
     frame_sample, AxisState, BusState, CanBus, ControlMode, InputMode, Message, NodeMap, SendError,
     Wheel, WheelDrive,
 };
-use ipc_types::{Cause, EventSample, FrameDirection, LoopInput, Mode, ObserverSample, StateSample};
+use ipc_types::{
+    Cause, EventSample, FrameDirection, HealthSample, Mode, ObserverSample, StateSample,
+};
 
+use crate::health::{DriveTelemetry, Health, HealthLimits};
 use crate::ipc::{measured_state, record_control};
 use crate::loop_stats::LoopStats;
 use crate::odometry::{Odometry, WheelReading};
 use crate::rt::{Clock, Tick};
 use crate::safety::{
-    CommandFrame, Decision, DriveStatus, ForeignFrame, ForeignHeard, Observation, Request, Safety,
+    CommandFrame, Decision, DriveStatus, ForeignFrame, ForeignHeard, Observation, Safety,
     Thresholds,
 };
+
+mod health_io;
+mod input;
+
+pub use input::Input;
 
 /// At most this many frames are taken from the bus per period, so that a flood cannot stretch
 /// a cycle; the rest wait for the next period.
@@ -31,19 +39,10 @@ pub trait Sink {
     fn state(&mut self, sample: &StateSample);
     fn observer(&mut self, sample: &ObserverSample);
     fn event(&mut self, sample: &EventSample);
+    /// The robot's health, every `health.publish_interval_ms`.
+    fn health(&mut self, sample: &HealthSample);
     /// Every frame the loop takes off the bus or writes to it, as it happens.
     fn frame(&mut self, sample: &ipc_types::FrameSample);
-}
-
-/// An input from the command thread, already validated against the configuration.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Input {
-    Request(Request),
-    /// Track (v, ω) from the current reference pose.
-    SetVelocity {
-        v: f64,
-        omega: f64,
-    },
 }
 
 /// Everything the loop needs, built once from the configuration.
@@ -60,6 +59,10 @@ pub struct LoopSetup {
     pub reference: Reference,
     pub wheel_radius: f64,
     pub wheel_distance: f64,
+    /// Battery, temperature and motor limits (`[health]`).
+    pub health: HealthLimits,
+    /// How fast the reference comes to rest when tracking stops: m/s², rad/s².
+    pub stop_decel: (f64, f64),
 }
 
 /// Latest sensor values and when they arrived.
@@ -81,6 +84,9 @@ pub struct CycleOutcome {
     /// The last command frame for our drives that this loop did not send (the command thread
     /// refuses arming with it).
     pub foreign: Option<ForeignHeard>,
+    /// What the robot's health forbids now: arming, and tracking (velocity commands).
+    pub arm_blocked: Option<Cause>,
+    pub tracking_blocked: Option<Cause>,
 }
 
 /// The loop's state across periods.
@@ -103,6 +109,15 @@ pub struct ControlLoop<B: CanBus> {
     errors_seen: u64,
     /// When the drives were last told their controller mode.
     mode_sent_ns: u64,
+    health: Health,
+    /// Right and left drive's telemetry as last received.
+    telemetry: [DriveTelemetry; 2],
+    /// When each drive's telemetry message was last asked for, and where the asking resumes.
+    requested_ns: [[u64; 4]; 2],
+    request_cursor: usize,
+    version_asked: bool,
+    health_published_ns: Option<u64>,
+    health_seq: u64,
 }
 
 /// While running, the drives are reminded of their controller mode this often: the heartbeat
@@ -163,6 +178,13 @@ impl<B: CanBus> ControlLoop<B> {
             h: setup.period_ns as f64 * 1e-9,
             errors_seen: 0,
             mode_sent_ns: 0,
+            health: Health::new(setup.health),
+            telemetry: [DriveTelemetry::default(); 2],
+            requested_ns: [[0; 4]; 2],
+            request_cursor: 0,
+            version_asked: false,
+            health_published_ns: None,
+            health_seq: 0,
             setup,
         }
     }
@@ -217,6 +239,11 @@ impl<B: CanBus> ControlLoop<B> {
             }
             if is_sensor_reading(&message, &self.setup.nodes) {
                 last_sensor = Some(taken_ns);
+            }
+            if let Some(wheel) = message.node().and_then(|n| self.setup.nodes.wheel(n)) {
+                if self.telemetry[wheel_index(wheel)].take(&message, now) {
+                    continue;
+                }
             }
             let s = &mut self.sensors;
             match message {
@@ -307,11 +334,13 @@ impl<B: CanBus> ControlLoop<B> {
         sink: &mut impl Sink,
     ) {
         for (wheel, tau) in [(Wheel::Right, right_nm), (Wheel::Left, left_nm)] {
-            let drive = self.setup.wheels[wheel_index(wheel)];
+            let i = wheel_index(wheel);
+            let torque_nm = self.setup.wheels[i].wheel_nm_to_motor_nm(tau as f32);
+            self.telemetry[i].torque_command_nm = torque_nm;
             self.send(
                 Message::SetInputTorque {
                     node: self.setup.nodes.node(wheel),
-                    torque_nm: drive.wheel_nm_to_motor_nm(tau as f32),
+                    torque_nm,
                 },
                 clock,
                 sink,
@@ -393,29 +422,7 @@ impl<B: CanBus> ControlLoop<B> {
         let now = tick.woke_ns;
         self.stats.record_tick(tick);
         let (last_sensor, foreign) = self.drain(now, clock, sink);
-        let (input_kind, input_v, input_omega) = match input {
-            None => (LoopInput::None, 0.0, 0.0),
-            Some(Input::Request(r)) => (
-                match r {
-                    Request::Arm => LoopInput::Arm,
-                    Request::Disarm => LoopInput::Disarm,
-                    Request::EStop => LoopInput::EStop,
-                    Request::Stop => LoopInput::Stop,
-                },
-                0.0,
-                0.0,
-            ),
-            Some(Input::SetVelocity { v, omega }) => (LoopInput::SetVelocity, v, omega),
-        };
-
-        let request = match input {
-            Some(Input::Request(r)) => Some(r),
-            Some(Input::SetVelocity { v, omega }) => {
-                self.reference.set_velocity(v, omega);
-                None
-            }
-            None => None,
-        };
+        let (input_kind, input_v, input_omega) = Input::recorded(input);
 
         let s = self.sensors;
         let kin = self.odometry.update(
@@ -444,6 +451,25 @@ impl<B: CanBus> ControlLoop<B> {
         ]
         .iter()
         .all(|x| x.is_finite());
+        let running = self.safety.mode() == Mode::Running;
+        // A controlled stop idles the drives once the reference has stopped and so has the robot.
+        let still = m.v.abs() < 0.05 && m.omega.abs() < 0.2;
+        let at_rest = self.reference.is_stopping() && self.reference.at_rest() && still;
+        let health = self.health.step(now, &self.telemetry, running, at_rest);
+        let mut refused_velocity = false;
+        let request = match input {
+            Some(Input::Request(r)) => Some(r),
+            // Tracking stopped for the robot's health: no new motion until it recovers.
+            Some(Input::SetVelocity { .. }) if health.stop_tracking => {
+                refused_velocity = true;
+                None
+            }
+            Some(Input::SetVelocity { v, omega }) => {
+                self.reference.set_velocity(v, omega);
+                None
+            }
+            None => None,
+        };
         let bus_off = self.bus.state() == BusState::BusOff;
         let bus_errors = self.bus_errors_since_last();
         let observation = Observation {
@@ -456,6 +482,7 @@ impl<B: CanBus> ControlLoop<B> {
             bus_errors,
             request,
             foreign,
+            health: health.gate,
         };
         let mut decision = self.safety.step(&observation);
         if decision.transition.is_some_and(|t| t.to == Mode::Running) {
@@ -486,6 +513,11 @@ impl<B: CanBus> ControlLoop<B> {
         };
 
         if decision.control {
+            if health.stop_tracking {
+                let (decel, yaw_decel) = self.setup.stop_decel;
+                self.reference.ramp_to_rest(decel, yaw_decel);
+            }
+            self.controller.set_torque_scale(health.torque_scale);
             let r = self.reference.sample();
             let out = self.controller.step(&m, &r);
             if out.is_finite() {
@@ -516,6 +548,7 @@ impl<B: CanBus> ControlLoop<B> {
             }
         }
         self.send_drive_commands(&decision, clock, sink);
+        self.request_telemetry(now, decision.mode, clock, sink);
         let written = clock.now();
         let compute_ns = written.saturating_sub(start);
         self.stats.record_compute(compute_ns);
@@ -549,11 +582,15 @@ impl<B: CanBus> ControlLoop<B> {
             });
             self.event_seq += 1;
         }
+        self.health_events(now, &health, refused_velocity, sink);
+        self.publish_health(now, sink);
         self.seq += 1;
         CycleOutcome {
             mode: decision.mode,
             exit: decision.exit,
             foreign: self.safety.foreign_heard(),
+            arm_blocked: health.gate.arm_refusal.map(|(cause, _)| cause),
+            tracking_blocked: health.tracking_blocked,
         }
     }
 }

@@ -9,8 +9,9 @@ use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use ipc_types::services::{create_topic, Svc};
 use ipc_types::{
-    CommandKind, CommandRequest, CommandResponse, EventSample, FixedText, FrameSample, IpcError,
-    LatencySummary, LoopStatsSample, Mode, ObserverSample, ServiceNames, StateSample, Text, Topic,
+    Cause, CommandKind, CommandRequest, CommandResponse, EventSample, FixedText, FrameSample,
+    HealthSample, IpcError, LatencySummary, LoopStatsSample, Mode, ObserverSample, ServiceNames,
+    StateSample, Text, Topic,
 };
 
 use control::{ControlOutput, Measurement, RefSample};
@@ -27,6 +28,9 @@ use crate::safety::{foreign_refusal, ForeignFrame, ForeignHeard, Request};
 #[derive(Debug)]
 pub struct LoopStatus {
     mode: AtomicU8,
+    /// [`Cause`] codes of what health forbids now (0: nothing): arming, and tracking.
+    arm_blocked: AtomicU8,
+    tracking_blocked: AtomicU8,
     /// CLOCK_MONOTONIC of the last foreign frame, ns; 0 for none.
     foreign_at_ns: AtomicU64,
     foreign_frame: AtomicU32,
@@ -39,6 +43,8 @@ impl LoopStatus {
     pub fn new(foreign_quiet_ns: u64) -> Self {
         Self {
             mode: AtomicU8::new(Mode::Init.code()),
+            arm_blocked: AtomicU8::new(0),
+            tracking_blocked: AtomicU8::new(0),
             foreign_at_ns: AtomicU64::new(0),
             foreign_frame: AtomicU32::new(0),
             foreign_quiet_ns,
@@ -48,6 +54,11 @@ impl LoopStatus {
     /// Called by the loop after each cycle.
     pub fn publish(&self, outcome: &CycleOutcome) {
         self.mode.store(outcome.mode.code(), Ordering::Relaxed);
+        let code = |c: Option<Cause>| c.map_or(0, Cause::code);
+        self.arm_blocked
+            .store(code(outcome.arm_blocked), Ordering::Relaxed);
+        self.tracking_blocked
+            .store(code(outcome.tracking_blocked), Ordering::Relaxed);
         if let Some(heard) = outcome.foreign {
             self.foreign_frame
                 .store(heard.frame.pack(), Ordering::Relaxed);
@@ -60,13 +71,42 @@ impl LoopStatus {
         Mode::try_from(self.mode.load(Ordering::Relaxed)).unwrap_or(Mode::Init)
     }
 
-    /// Why an arm would be refused at `now_ns` (the loop's clock), if it would.
+    /// Why an arm would be refused at `now_ns` (the loop's clock), if it would: another
+    /// controller heard, or the battery or a temperature past its limit.
     pub fn arm_refusal(&self, now_ns: u64) -> Option<Text> {
+        if let Some(cause) = blocked(&self.arm_blocked) {
+            return Some(health_refusal("arm", cause));
+        }
         let at_ns = self.foreign_at_ns.load(Ordering::Acquire);
         let frame = ForeignFrame::unpack(self.foreign_frame.load(Ordering::Relaxed))?;
         let heard = (at_ns != 0).then_some(ForeignHeard { frame, at_ns });
         foreign_refusal(heard, now_ns, self.foreign_quiet_ns)
     }
+
+    /// Why a velocity command would be refused: tracking stopped for the robot's health.
+    pub fn velocity_refusal(&self) -> Option<Text> {
+        blocked(&self.tracking_blocked).map(|cause| health_refusal("velocity command", cause))
+    }
+}
+
+fn blocked(code: &AtomicU8) -> Option<Cause> {
+    match code.load(Ordering::Relaxed) {
+        0 => None,
+        c => Cause::try_from(c).ok(),
+    }
+}
+
+/// The reply's sentence; the loop's event on the health service has the figures.
+fn health_refusal(what: &str, cause: Cause) -> Text {
+    let why = match cause {
+        Cause::LowBattery => "the battery is low",
+        Cause::OverTemperature => "a drive is over its maximum temperature",
+        Cause::TelemetryStale => "drive telemetry is missing",
+        _ => "the robot's health does not allow it",
+    };
+    let mut t = Text::empty();
+    let _ = std::fmt::Write::write_fmt(&mut t, format_args!("{what} refused: {why} ({cause})"));
+    t
 }
 
 /// Creates the publisher of topic `T`.
@@ -117,6 +157,7 @@ pub struct RingSink {
     observer: rtrb::Producer<ObserverSample>,
     events: rtrb::Producer<EventSample>,
     frames: rtrb::Producer<FrameSample>,
+    health: rtrb::Producer<HealthSample>,
     /// Samples lost because a ring was full (the publisher thread fell behind); frames are
     /// counted apart, in [`RingSink::frame_drops`].
     pub lost: u64,
@@ -136,6 +177,10 @@ impl Sink for RingSink {
         self.lost += self.events.push(*sample).is_err() as u64;
     }
 
+    fn health(&mut self, sample: &HealthSample) {
+        self.lost += self.health.push(*sample).is_err() as u64;
+    }
+
     fn frame(&mut self, sample: &FrameSample) {
         if self.frames.push(*sample).is_err() {
             self.frame_drops.0.fetch_add(1, Ordering::Relaxed);
@@ -149,10 +194,12 @@ pub struct Publishers {
     observer_rx: rtrb::Consumer<ObserverSample>,
     events_rx: rtrb::Consumer<EventSample>,
     frames_rx: rtrb::Consumer<FrameSample>,
+    health_rx: rtrb::Consumer<HealthSample>,
     state: Publisher<Svc, StateSample, ()>,
     observer: Publisher<Svc, ObserverSample, ()>,
     events: Publisher<Svc, EventSample, ()>,
     frames: Publisher<Svc, FrameSample, ()>,
+    health: Publisher<Svc, HealthSample, ()>,
     /// The frames service, asked whether anyone subscribes.
     frames_service: ipc_types::services::TopicFactory<FrameSample>,
     /// Samples iceoryx2 refused.
@@ -171,6 +218,8 @@ pub fn publishing(
     let (observer_tx, observer_rx) = rtrb::RingBuffer::new(RING_CAPACITY);
     let (events_tx, events_rx) = rtrb::RingBuffer::new(64);
     let (frames_tx, frames_rx) = rtrb::RingBuffer::new(FRAME_RING_CAPACITY);
+    // A few tens a second: 64 is seconds of a stalled publisher.
+    let (health_tx, health_rx) = rtrb::RingBuffer::new(64);
     let frame_drops = FrameDrops::default();
     Ok((
         RingSink {
@@ -178,6 +227,7 @@ pub fn publishing(
             observer: observer_tx,
             events: events_tx,
             frames: frames_tx,
+            health: health_tx,
             lost: 0,
             frame_drops: frame_drops.clone(),
         },
@@ -186,10 +236,12 @@ pub fn publishing(
             observer_rx,
             events_rx,
             frames_rx,
+            health_rx,
             state: publisher(node, names)?,
             observer: publisher(node, names)?,
             events: publisher(node, names)?,
             frames: publisher(node, names)?,
+            health: publisher(node, names)?,
             frames_service: create_topic::<FrameSample>(node, names)?,
             lost: 0,
             frame_drops,
@@ -209,6 +261,10 @@ impl Publishers {
         }
         while let Ok(s) = self.observer_rx.pop() {
             self.lost += !publish(&self.observer, &s) as u64;
+            moved += 1;
+        }
+        while let Ok(h) = self.health_rx.pop() {
+            self.lost += !publish(&self.health, &h) as u64;
             moved += 1;
         }
         while let Ok(e) = self.events_rx.pop() {
@@ -292,6 +348,7 @@ pub fn decide(
     req: &CommandRequest,
     mode: Mode,
     arm_refusal: Option<Text>,
+    velocity_refusal: Option<Text>,
     bounds: &ReferenceConfig,
 ) -> (CommandResponse, Option<Input>) {
     let kind = match CommandKind::try_from(req.kind) {
@@ -348,6 +405,9 @@ pub fn decide(
             }
             if mode != Mode::Running {
                 return rejected(mode, format_args!("not running ({mode}): arm first"));
+            }
+            if let Some(why) = velocity_refusal {
+                return (reply(false, mode, why.as_str()), None);
             }
             (
                 reply(true, mode, "reference velocity set"),
@@ -410,161 +470,4 @@ pub fn record_control(
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::config::ReferenceKind;
-
-    fn bounds() -> ReferenceConfig {
-        ReferenceConfig {
-            kind: ReferenceKind::Commands,
-            v: 0.0,
-            omega: 0.0,
-            start: [0.0; 3],
-            profile: None,
-            max_speed_m_s: 0.5,
-            max_yaw_rate_rad_s: 1.0,
-        }
-    }
-
-    fn req(kind: u8, v: f64, omega: f64) -> CommandRequest {
-        CommandRequest {
-            kind,
-            v,
-            omega,
-            ..Default::default()
-        }
-    }
-
-    #[test]
-    fn velocity_commands_are_bounded_and_only_taken_while_running() {
-        let b = bounds();
-        let (r, input) = decide(
-            &req(CommandKind::SetVelocity.code(), 0.3, -0.5),
-            Mode::Running,
-            None,
-            &b,
-        );
-        assert_eq!(r.accepted, 1);
-        assert_eq!(
-            input,
-            Some(Input::SetVelocity {
-                v: 0.3,
-                omega: -0.5
-            })
-        );
-        for (v, omega, words) in [
-            (0.6, 0.0, "exceeds reference.max_speed_m_s = 0.5"),
-            (0.1, -1.5, "exceeds reference.max_yaw_rate_rad_s = 1"),
-            (f64::NAN, 0.0, "not finite"),
-        ] {
-            let (r, input) = decide(
-                &req(CommandKind::SetVelocity.code(), v, omega),
-                Mode::Running,
-                None,
-                &b,
-            );
-            assert_eq!((r.accepted, input), (0, None));
-            assert!(r.reason.as_str().contains(words), "{}", r.reason);
-        }
-        let (r, input) = decide(
-            &req(CommandKind::SetVelocity.code(), 0.1, 0.0),
-            Mode::Fault,
-            None,
-            &b,
-        );
-        assert_eq!((r.accepted, input), (0, None));
-        assert_eq!(r.reason.as_str(), "not running (Fault): arm first");
-    }
-
-    #[test]
-    fn arm_and_disarm_follow_the_mode() {
-        let b = bounds();
-        let arm = req(CommandKind::Arm.code(), 0.0, 0.0);
-        let disarm = req(CommandKind::Disarm.code(), 0.0, 0.0);
-        assert_eq!(
-            decide(&arm, Mode::Fault, None, &b).1,
-            Some(Input::Request(Request::Arm))
-        );
-        assert_eq!(
-            decide(&arm, Mode::Running, None, &b).0.reason.as_str(),
-            "cannot arm while Running"
-        );
-        assert_eq!(
-            decide(&disarm, Mode::Running, None, &b).1,
-            Some(Input::Request(Request::Disarm))
-        );
-        assert_eq!(
-            decide(&disarm, Mode::Init, None, &b).0.reason.as_str(),
-            "nothing to disarm while Init"
-        );
-        let estop = req(CommandKind::EStop.code(), 0.0, 0.0);
-        assert_eq!(
-            decide(&estop, Mode::Init, None, &b).1,
-            Some(Input::Request(Request::EStop))
-        );
-        let (r, input) = decide(&arm, Mode::Stopping, None, &b);
-        assert_eq!(
-            (r.accepted, input, r.reason.as_str()),
-            (0, None, "the daemon is stopping")
-        );
-    }
-
-    #[test]
-    fn arm_is_refused_with_the_reason_while_another_controller_is_heard() {
-        use crate::safety::CommandFrame;
-        let status = LoopStatus::new(500_000_000);
-        let arm = req(CommandKind::Arm.code(), 0.0, 0.0);
-        assert_eq!(status.arm_refusal(1_000_000_000), None, "nobody heard");
-        status.publish(&CycleOutcome {
-            mode: Mode::Init,
-            exit: false,
-            foreign: Some(ForeignHeard {
-                frame: ForeignFrame {
-                    kind: CommandFrame::SetControllerMode,
-                    can_id: 0x02B,
-                    node: 1,
-                },
-                at_ns: 1_000_000_000,
-            }),
-        });
-        assert_eq!(status.mode(), Mode::Init);
-        let (r, input) = decide(
-            &arm,
-            status.mode(),
-            status.arm_refusal(1_200_000_000),
-            &bounds(),
-        );
-        assert_eq!((r.accepted, input), (0, None));
-        assert_eq!(
-            r.reason.as_str(),
-            "arm refused: another controller on the bus: Set_Controller_Mode (0x02b) to node 1 200 ms ago"
-        );
-        let (r, input) = decide(
-            &arm,
-            status.mode(),
-            status.arm_refusal(1_500_000_000),
-            &bounds(),
-        );
-        assert_eq!(
-            (r.accepted, input),
-            (1, Some(Input::Request(Request::Arm))),
-            "quiet for the window"
-        );
-        // E-stop is never refused.
-        let estop = req(CommandKind::EStop.code(), 0.0, 0.0);
-        let (r, _) = decide(
-            &estop,
-            Mode::Init,
-            status.arm_refusal(1_100_000_000),
-            &bounds(),
-        );
-        assert_eq!(r.accepted, 1);
-    }
-
-    #[test]
-    fn unknown_command_codes_are_rejected_by_number() {
-        let (r, input) = decide(&req(99, 0.0, 0.0), Mode::Running, None, &bounds());
-        assert_eq!((r.accepted, input), (0, None));
-        assert_eq!(r.reason.as_str(), "unknown command code 99");
-    }
-}
+mod tests;

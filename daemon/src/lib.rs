@@ -8,6 +8,7 @@ pub mod config;
 pub mod config_topic;
 pub mod control_loop;
 pub mod control_thread;
+pub mod health;
 pub mod ipc;
 pub mod loop_stats;
 pub mod odometry;

@@ -86,11 +86,12 @@ fn check_config(file: &Path) -> ExitCode {
     print!("{}", cfg.gain_report);
     let load = cfg.bus_load;
     println!(
-        "bus load: {} frames x {} bits = {:.0} us per cycle at {} bit/s; {:.0} % of the bus at {} Hz",
+        "bus load: {} frames x {} bits = {:.0} us per cycle at {} bit/s, and {:.0} heartbeat and telemetry frames/s; {:.0} % of the bus at {} Hz",
         load.frames_per_cycle,
         BusLoad::BITS_PER_FRAME,
         load.cycle_time_us,
         cfg.sections.bus.bitrate,
+        load.background_frames_per_s,
         load.load * 100.0,
         control.rate_hz
     );

@@ -23,6 +23,7 @@ use crate::config::DaemonConfig;
 use crate::config_topic::ConfigPublisher;
 use crate::control_loop::{Input, LoopSetup};
 use crate::control_thread::{ControlThread, ControlThreadError, LoopParts};
+use crate::health::HealthLimits;
 use crate::ipc::{publisher, publishing, LoopStatus};
 use crate::loop_stats::{stats_handoff, LoopStats};
 use crate::rt::{Clock, MonotonicClock};
@@ -97,6 +98,11 @@ pub fn loop_setup(cfg: &DaemonConfig) -> LoopSetup {
         reference: Reference::new(cfg.profile.clone(), start),
         wheel_radius: control.robot.r,
         wheel_distance: control.robot.d_bar,
+        health: HealthLimits::from_config(&cfg.sections.health),
+        stop_decel: (
+            cfg.sections.health.stop_decel_m_s2,
+            cfg.sections.health.stop_yaw_decel_rad_s2,
+        ),
     }
 }
 

@@ -16,6 +16,8 @@ use core::fmt::Write;
 
 use ipc_types::{Cause, Mode, Text};
 
+use crate::health::HealthGate;
+
 pub use inputs::{foreign_refusal, CommandFrame, DriveStatus, ForeignFrame, ForeignHeard, Sensor};
 
 /// Heartbeats received less than this after a Clear_Errors are not taken as the drive's answer
@@ -60,6 +62,8 @@ pub struct Observation {
     pub request: Option<Request>,
     /// A command frame for our drives that this daemon did not send, taken this period.
     pub foreign: Option<ForeignFrame>,
+    /// What the battery, the temperatures and the motors allow ([`crate::health`]).
+    pub health: HealthGate,
 }
 
 /// Thresholds, from the configuration.
@@ -263,12 +267,16 @@ impl Safety {
                 );
                 return Some((Cause::Tilt, detail));
             }
+            if let Some(fault) = o.health.fault {
+                return Some(fault);
+            }
         }
         None
     }
 
     /// Whether arming may complete: both drives closed-loop without errors in a heartbeat sent
-    /// after this arming's first Clear_Errors, every sensor fresh.
+    /// after this arming's first Clear_Errors, every sensor and telemetry message fresh, the
+    /// battery and temperatures within their limits.
     fn armed(&self, o: &Observation) -> bool {
         let t = &self.thresholds;
         let answered_from = self.entered_ns + CLEAR_SETTLE_NS;
@@ -283,7 +291,11 @@ impl Safety {
             .sensor_last_ns
             .iter()
             .all(|last| last.is_some_and(|at| o.now_ns.saturating_sub(at) <= t.sensor_stale_ns));
-        drives_ready && sensors_fresh && o.measurement_finite && o.theta.abs() <= t.tilt_rad
+        drives_ready
+            && sensors_fresh
+            && o.health.ready
+            && o.measurement_finite
+            && o.theta.abs() <= t.tilt_rad
     }
 
     fn go(&mut self, now: u64, to: Mode, cause: Cause, detail: Text) -> Transition {
@@ -382,6 +394,9 @@ impl Safety {
                 {
                     self.pending_arm = false;
                     transition = Some(self.notice(Cause::ForeignController, why));
+                } else if let Some((cause, why)) = o.health.arm_refusal {
+                    self.pending_arm = false;
+                    transition = Some(self.notice(cause, why));
                 } else {
                     self.pending_arm = false;
                     self.commanded = true;

@@ -29,8 +29,14 @@ fn log_event(e: &EventSample) {
     let to = Mode::try_from(e.to).map_or("?", |m| m.name());
     let cause = Cause::try_from(e.cause).map_or("?", |c| c.name());
     let detail = e.detail.as_str();
-    if to == Mode::Fault.name() {
+    let health = matches!(
+        Cause::try_from(e.cause),
+        Ok(Cause::LowBattery | Cause::OverTemperature | Cause::MotorStall | Cause::TelemetryStale)
+    );
+    if to == Mode::Fault.name() && e.from != e.to {
         tracing::error!(from, to, cause, "fault: {detail}");
+    } else if health {
+        tracing::warn!(from, to, cause, "health: {detail}");
     } else {
         tracing::info!(from, to, cause, "{detail}");
     }

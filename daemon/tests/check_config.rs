@@ -147,9 +147,12 @@ fn the_robot_configuration_is_stable_and_reports_its_bus_load() {
     let out = check(&repo().join("deploy/config/balanced.toml"));
     let stdout = text(&out.stdout);
     assert_eq!(out.status.code(), Some(0), "{stdout}{}", text(&out.stderr));
-    // 6 frames x 135 bits at 1 Mbit/s = 810 us, 40 % of the bus at 500 Hz.
+    // 6 frames x 135 bits at 1 Mbit/s = 810 us, 40.5 % of the bus at 500 Hz; heartbeats (2 x
+    // 10/s) and telemetry with its requests (2 x 2 x 4 x 20/s) add 340 frames/s, 4.6 %.
     assert!(
-        stdout.contains("810 us per cycle") && stdout.contains("40 % of the bus at 500 Hz"),
+        stdout.contains("810 us per cycle")
+            && stdout.contains("340 heartbeat and telemetry frames/s")
+            && stdout.contains("45 % of the bus at 500 Hz"),
         "{stdout}"
     );
 }
@@ -160,7 +163,7 @@ fn a_rate_the_bus_cannot_carry_exits_2() {
     let stderr = text(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{stderr}");
     assert!(
-        stderr.contains("rate_hz = 2000") && stderr.contains("162 %"),
+        stderr.contains("rate_hz = 2000") && stderr.contains("167 %"),
         "{stderr}"
     );
 }
@@ -268,7 +271,7 @@ fn check_config_and_run_refuse_the_same_configurations_naming_the_key() {
             "motor_torque_max_nm = 1e30",
             "drives.motor_torque_max_nm must be at most 100",
         ),
-        ("rate-bus", "rate_hz = 1000.0", "rate_hz = 5000.0", "405 %"),
+        ("rate-bus", "rate_hz = 1000.0", "rate_hz = 5000.0", "410 %"),
         (
             "rate-tiny",
             "rate_hz = 1000.0",

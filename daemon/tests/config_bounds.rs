@@ -161,6 +161,7 @@ fn silence_to_zero_torque_ns(cfg: &DaemonConfig, drive_silent: bool) -> u64 {
         bus_errors: 0,
         request: None,
         foreign: None,
+        health: daemon::health::HealthGate::default(),
     };
     // The daemon listens for another controller first; then it is armed, and Running once the
     // drives have answered the arm's Clear_Errors.
@@ -250,6 +251,7 @@ proptest! {
                     "limits.torque_per_wheel_nm", "drives.motor_torque_max_nm",
                     "drives.gear_ratio", "bus.bitrate", "ipc.stats_interval_ms",
                     "reference.max_speed_m_s", "reference.v", "controller.",
+                    "health.stall.torque_tolerance_nm",
                 ]
                 .iter()
                 .any(|key| text.contains(key));
@@ -276,7 +278,7 @@ fn the_random_configurations_are_both_accepted_and_refused() {
         .count();
     eprintln!("{accepted} of {n} random configurations accepted");
     assert!(
-        accepted >= n / 10 && accepted <= n * 9 / 10,
+        accepted >= n / 15 && accepted <= n * 9 / 10,
         "{accepted} of {n} accepted"
     );
 }

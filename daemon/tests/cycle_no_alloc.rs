@@ -22,7 +22,9 @@ use drivers::{
     SendError,
 };
 use ipc_types::services::{node, subscribe};
-use ipc_types::{Cause, FrameDirection, FrameSample, Mode, ServiceNames, StateSample};
+use ipc_types::{
+    Cause, FrameDirection, FrameSample, HealthSample, Mode, ServiceNames, StateSample,
+};
 
 #[global_allocator]
 static ALLOC: alloc_count::Counting = alloc_count::Counting;
@@ -114,6 +116,32 @@ impl CanBus for MemoryBus {
     }
 }
 
+/// A healthy drive's four telemetry messages.
+fn healthy_telemetry(node: NodeId) -> [Message; 4] {
+    [
+        Message::BusVoltageCurrent {
+            node,
+            voltage_v: 24.0,
+            current_a: 1.5,
+        },
+        Message::Temperature {
+            node,
+            fet_c: 35.0,
+            motor_c: 40.0,
+        },
+        Message::Iq {
+            node,
+            setpoint_a: 2.0,
+            measured_a: 2.1,
+        },
+        Message::Torques {
+            node,
+            target_nm: 0.2,
+            estimate_nm: 0.19,
+        },
+    ]
+}
+
 /// The robot's frames for one period: encoders, IMU (pitch unless silenced), heartbeats.
 fn robot_period(bus: &mut MemoryBus, k: u64, axis: &mut [AxisState; 2], pitch: bool) {
     let map = drivers::NodeMap::default();
@@ -136,6 +164,12 @@ fn robot_period(bus: &mut MemoryBus, k: u64, axis: &mut [AxisState; 2], pitch: b
             procedure_result: ProcedureResult::Success,
             trajectory_done: false,
         });
+        // Telemetry as a drive set to send it every 25 ms does.
+        if k.is_multiple_of(25) {
+            for m in healthy_telemetry(node) {
+                bus.push(m);
+            }
+        }
     }
     if pitch {
         bus.push(Message::ImuPitch {
@@ -169,6 +203,7 @@ fn the_cycle_allocates_nothing_and_logs_nothing() {
     let monitor = node("noalloc-monitor").unwrap();
     let states = subscribe::<StateSample>(&monitor, &names).unwrap();
     let frames = subscribe::<FrameSample>(&monitor, &names).unwrap();
+    let healths = subscribe::<HealthSample>(&monitor, &names).unwrap();
     let mut frame_seqs = Vec::with_capacity(40_000);
     let (mut rx, mut tx, mut torques) = (0u64, 0u64, 0u64);
     let mut causes = Vec::new();
@@ -300,8 +335,23 @@ fn the_cycle_allocates_nothing_and_logs_nothing() {
     // Every frame reached the frames subscriber, numbered without a gap.
     let counters = lp.stats().counters;
     assert_eq!((rx, tx), (counters.frames_in, counters.frames_out));
-    // Six frames a period, five once the pitch is silent, and the foreign command.
-    assert_eq!(rx, 2000 * 6 + 1000 * 5 + 1);
+    // Six frames a period, five once the pitch is silent, the foreign command, and every
+    // 25th period the two drives' four telemetry messages.
+    assert_eq!(rx, 2000 * 6 + 1000 * 5 + 1 + 120 * 8);
+    // The health sample went out every 50 ms with what the drives reported.
+    let mut health = Vec::new();
+    while let Some(h) = healths.receive().unwrap() {
+        health.push(*h);
+    }
+    assert!(
+        (55..=61).contains(&health.len()),
+        "{} health samples",
+        health.len()
+    );
+    let last = health.last().unwrap();
+    assert!((last.battery_v - 24.0).abs() < 1e-3, "{last:?}");
+    assert_eq!(last.drives[1].motor_temp_c, 40.0);
+    assert_eq!(last.level, ipc_types::HealthLevel::Ok.code());
     assert!(torques >= 2 * 1400, "torques {torques}");
     assert_eq!(frame_seqs, (0..rx + tx).collect::<Vec<_>>());
     // The loop's own statistics hold exactly the timing it was given.

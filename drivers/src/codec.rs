@@ -14,6 +14,7 @@
 //! `message` (the [`Message`] enum with its encoding and decoding, drive and IMU frames alike).
 
 mod enums;
+mod error;
 mod message;
 mod node_map;
 mod signals;

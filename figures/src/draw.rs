@@ -1,6 +1,6 @@
 //! The drawing primitives every figure is made of: the embedded font, the bitmap and its PNG
-//! encodings, decimation of long series, axis ranges and tick labels, stacked time panels and
-//! the planar path.
+//! encodings, decimation of long series, axis ranges and tick labels, stacked time panels (with
+//! shaded spans of time) and the planar path.
 
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
@@ -9,7 +9,7 @@ use plotters::coord::Shift;
 use plotters::prelude::*;
 use plotters::style::{register_font, FontStyle};
 
-use crate::{FiguresError, TraceRow, HEIGHT, MAX_POINTS, WIDTH};
+use crate::{FiguresError, HealthRow, TraceRow, HEIGHT, MAX_POINTS, WIDTH};
 
 /// The family every text style here asks for; also plotters' default for mesh labels.
 pub(crate) const FONT_FAMILY: &str = "sans-serif";
@@ -53,6 +53,19 @@ pub(crate) struct Panel {
     pub(crate) y_desc: &'static str,
     pub(crate) series: Vec<Series>,
 }
+
+/// A span of time shaded behind a panel's lines (a health level reached), named in the legend
+/// by its label.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct Band {
+    pub(crate) t0: f64,
+    pub(crate) t1: f64,
+    pub(crate) label: &'static str,
+    pub(crate) color: RGBColor,
+}
+
+/// How strongly a [`Band`] tints the background: the lines over it stay legible.
+const BAND_ALPHA: f64 = 0.22;
 
 /// Draws with `draw` on a [`WIDTH`]×[`HEIGHT`] bitmap and returns its RGB pixels.
 pub(crate) fn rasterise(
@@ -115,10 +128,28 @@ pub(crate) fn encode_png_with(
     Ok(out)
 }
 
-/// First and last time of the trace, widened if the trace is a single instant.
-pub(crate) fn time_range(rows: &[TraceRow]) -> (f64, f64) {
-    let t0 = rows.first().map_or(0.0, |r| r.t);
-    let t1 = rows.last().map_or(1.0, |r| r.t);
+/// A row of a time series: a trace row, a health row.
+pub(crate) trait Timed {
+    /// Seconds on the figure's time axis.
+    fn t(&self) -> f64;
+}
+
+impl Timed for TraceRow {
+    fn t(&self) -> f64 {
+        self.t
+    }
+}
+
+impl Timed for HealthRow {
+    fn t(&self) -> f64 {
+        self.t
+    }
+}
+
+/// First and last time of the rows, widened if they are a single instant.
+pub(crate) fn time_range<R: Timed>(rows: &[R]) -> (f64, f64) {
+    let t0 = rows.first().map_or(0.0, Timed::t);
+    let t1 = rows.last().map_or(1.0, Timed::t);
     if t0.is_finite() && t1.is_finite() && t1 > t0 {
         (t0, t1)
     } else {
@@ -128,11 +159,11 @@ pub(crate) fn time_range(rows: &[TraceRow]) -> (f64, f64) {
 
 /// `(t, y)` of a column, at most [`MAX_POINTS`] points, keeping each bucket's minimum and maximum
 /// in time order so a chattering signal keeps its envelope.
-pub(crate) fn decimate(rows: &[TraceRow], y: impl Fn(&TraceRow) -> f64) -> Vec<(f64, f64)> {
+pub(crate) fn decimate<R: Timed>(rows: &[R], y: impl Fn(&R) -> f64) -> Vec<(f64, f64)> {
     if rows.len() <= MAX_POINTS {
         return rows
             .iter()
-            .map(|r| (r.t, y(r)))
+            .map(|r| (r.t(), y(r)))
             .filter(|p| p.0.is_finite() && p.1.is_finite())
             .collect();
     }
@@ -143,7 +174,7 @@ pub(crate) fn decimate(rows: &[TraceRow], y: impl Fn(&TraceRow) -> f64) -> Vec<(
         let mut hi: Option<(usize, f64)> = None;
         for (i, r) in chunk.iter().enumerate() {
             let v = y(r);
-            if !v.is_finite() || !r.t.is_finite() {
+            if !v.is_finite() || !r.t().is_finite() {
                 continue;
             }
             if lo.is_none_or(|(_, l)| v < l) {
@@ -155,9 +186,9 @@ pub(crate) fn decimate(rows: &[TraceRow], y: impl Fn(&TraceRow) -> f64) -> Vec<(
         }
         if let (Some((il, _)), Some((ih, _))) = (lo, hi) {
             let (first, second) = if il <= ih { (il, ih) } else { (ih, il) };
-            out.push((chunk[first].t, y(&chunk[first])));
+            out.push((chunk[first].t(), y(&chunk[first])));
             if second != first {
-                out.push((chunk[second].t, y(&chunk[second])));
+                out.push((chunk[second].t(), y(&chunk[second])));
             }
         }
     }
@@ -248,14 +279,26 @@ pub(crate) type DrawResult<DB> =
 pub(crate) fn draw_time_panels<DB: DrawingBackend>(
     root: &DrawingArea<DB, Shift>,
     heading: &str,
-    (t0, t1): (f64, f64),
+    range: (f64, f64),
     panels: &[Panel],
+) -> DrawResult<DB> {
+    let none: &[Band] = &[];
+    draw_banded_time_panels(root, heading, range, panels.iter().map(|p| (p, none)))
+}
+
+/// [`draw_time_panels`] with spans shaded behind each panel's lines, each label named once in
+/// the top panel's legend.
+pub(crate) fn draw_banded_time_panels<'a, DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    heading: &str,
+    (t0, t1): (f64, f64),
+    panels: impl ExactSizeIterator<Item = (&'a Panel, &'a [Band])>,
 ) -> DrawResult<DB> {
     root.fill(&WHITE)?;
     let body = root.titled(heading, (FONT_FAMILY, TITLE_SIZE))?;
     let areas = body.split_evenly((panels.len(), 1));
     let last = panels.len().saturating_sub(1);
-    for (i, (area, panel)) in areas.iter().zip(panels).enumerate() {
+    for (i, (area, (panel, bands))) in areas.iter().zip(panels).enumerate() {
         let (y0, y1) = padded_range(
             panel
                 .series
@@ -284,6 +327,23 @@ pub(crate) fn draw_time_panels<DB: DrawingBackend>(
             mesh.x_desc("t [s]");
         }
         mesh.draw()?;
+        // Under the lines, clipped to the plot; each label named once, in the top panel.
+        let mut named: Vec<&str> = Vec::new();
+        for band in bands.iter() {
+            let (a, b) = (band.t0.max(t0), band.t1.min(t1));
+            if !(a.is_finite() && b.is_finite()) || b <= a {
+                continue;
+            }
+            let fill = band.color.mix(BAND_ALPHA).filled();
+            let drawn =
+                chart.draw_series(std::iter::once(Rectangle::new([(a, y0), (b, y1)], fill)))?;
+            if i == 0 && !named.contains(&band.label) {
+                named.push(band.label);
+                drawn
+                    .label(band.label)
+                    .legend(move |(x, y)| Rectangle::new([(x, y - 6), (x + 24, y + 6)], fill));
+            }
+        }
         for (k, s) in panel.series.iter().enumerate() {
             let color = s.color;
             // Later series are translucent so a series drawn over another does not hide it.
@@ -298,7 +358,7 @@ pub(crate) fn draw_time_panels<DB: DrawingBackend>(
                     PathElement::new(vec![(x, y), (x + 24, y)], color.stroke_width(2))
                 });
         }
-        if panel.series.len() > 1 {
+        if panel.series.len() > 1 || !named.is_empty() {
             let corner = legend_corner(
                 panel.series.iter().flat_map(|s| s.points.iter().copied()),
                 (t0, t1),

@@ -10,6 +10,15 @@
 //! | `disturbance_errors.png` | dᵢ − d̂ᵢ, i = 1..3, over time | Fig. 4/8 |
 //! | `torques.png` | τ_right, τ_left; Cθ, Cδ over time | — |
 //!
+//! [`write_health_figures`] renders the robot's health from its health samples, each figure
+//! shading the spans at `Warn`, `Limp` and `Stop` of the level that governs it:
+//!
+//! | file | contents | shaded by |
+//! |------|----------|-----------|
+//! | `health_battery.png` | battery voltage, current, state of charge over time | battery level |
+//! | `health_thermal.png` | per wheel FET and motor temperature; each wheel's derating | thermal level |
+//! | `health_torque.png` | per wheel torque command against the drive's estimate | overall level |
+//!
 //! Text is drawn with DejaVu Sans, embedded in the binary (`assets/DejaVuSans.ttf`, license in
 //! `assets/DejaVuSans-LICENSE.txt`), so rendering needs no system fonts, fontconfig or
 //! freetype.
@@ -18,15 +27,19 @@
 
 use std::path::PathBuf;
 
-/// The trace row every figure plots, named here once for the whole crate.
+/// The row the health figures plot.
+pub use records::HealthRow;
+/// The trace row every figure of a run plots, named here once for the whole crate.
 pub use records::TraceRow;
 
 mod draw;
+mod health;
 mod run;
 mod study;
 #[cfg(test)]
 mod tests;
 
+pub use health::{write_health_figures, HEALTH_FIGURES};
 pub use run::write_figures;
 pub use study::{write_bar_chart, write_overlay, Bar, BarSeries, OverlayPanel};
 

@@ -227,3 +227,91 @@ fn decimation_keeps_extremes_and_bound() {
     let last = rows[rows.len() - 1];
     assert_eq!(path.last(), Some(&(last.x_world, last.y_world)));
 }
+
+/// 20 minutes at 50 Hz of a battery running down and a right drive warming until derated, the
+/// levels rising to Warn, Limp and Stop; the left drive's telemetry missing for the first second.
+fn health_rows(n: usize) -> Vec<HealthRow> {
+    (0..n)
+        .map(|i| {
+            let t = i as f64 * 0.02;
+            let f = i as f64 / n as f64;
+            let level = (f * 4.0).floor().min(3.0) as u8;
+            let hot = 40.0 + 60.0 * f;
+            let derate = if hot > 80.0 {
+                100.0 - 2.5 * (hot - 80.0)
+            } else {
+                100.0
+            };
+            let missing = t < 1.0;
+            let left = |v: f64| if missing { f64::NAN } else { v };
+            let command = 0.2 * (0.5 * t).sin() + 0.02 * noise(i);
+            HealthRow {
+                t,
+                battery_v: 25.2 - 3.0 * f + 0.05 * noise(i + n),
+                battery_current_a: 2.0 + 1.5 * noise(i + 2 * n).abs(),
+                soc_pct: 100.0 * (1.0 - 0.8 * f),
+                battery_level: level,
+                thermal_level: level.saturating_sub(1),
+                level,
+                fet_temp_c: [hot, left(35.0)],
+                motor_temp_c: [hot + 8.0, left(38.0)],
+                derate_pct: [derate, 100.0],
+                torque_command_nm: [command, -command],
+                torque_estimate_nm: [0.9 * command, left(-0.95 * command)],
+            }
+        })
+        .collect()
+}
+
+#[test]
+fn writes_three_legible_health_pngs() {
+    let dir = temp_dir("health");
+    let paths = write_health_figures(&health_rows(60_000), &dir, "battery run").expect("figures");
+    let names: Vec<_> = paths
+        .iter()
+        .map(|p| p.file_name().and_then(|n| n.to_str()).unwrap_or(""))
+        .collect();
+    assert_eq!(names, HEALTH_FIGURES);
+    for path in &paths {
+        let bytes = std::fs::read(path).expect("read figure");
+        assert_eq!(png_size(&bytes), (WIDTH, HEIGHT), "{}", path.display());
+        let colours = colour_count(&bytes);
+        assert!(colours > 50, "{}: {colours} colours", path.display());
+    }
+    // One sample, and no rows at all.
+    write_health_figures(&health_rows(1), &dir, "one").expect("one row");
+    let err = write_health_figures(&[], &dir, "none").expect_err("must fail");
+    assert!(matches!(err, FiguresError::Empty));
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn health_levels_are_shaded() {
+    // The same run twice, once at Ok throughout: the shading adds its tints.
+    let dir = temp_dir("shade");
+    let rows = health_rows(2000);
+    let calm: Vec<HealthRow> = rows
+        .iter()
+        .map(|r| HealthRow {
+            battery_level: 0,
+            thermal_level: 0,
+            level: 0,
+            ..*r
+        })
+        .collect();
+    let a = dir.join("a");
+    let b = dir.join("b");
+    std::fs::create_dir_all(&a).expect("dir");
+    std::fs::create_dir_all(&b).expect("dir");
+    write_health_figures(&rows, &a, "x").expect("shaded");
+    write_health_figures(&calm, &b, "x").expect("calm");
+    for file in HEALTH_FIGURES {
+        let shaded = std::fs::read(a.join(file)).expect("read");
+        let plain = std::fs::read(b.join(file)).expect("read");
+        assert!(
+            colour_count(&shaded) > colour_count(&plain) + 3,
+            "{file}: no shading"
+        );
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}

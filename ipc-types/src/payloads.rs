@@ -125,7 +125,9 @@ wire_enum! {
 
 wire_enum! {
     /// How the robot's health (battery, temperatures, telemetry) limits what it may do, the
-    /// worst first reached (docs/reliability.md, "Drive and battery health").
+    /// worst first reached (docs/reliability.md, "Drive and battery health"). Ordered by
+    /// severity.
+    #[derive(PartialOrd, Ord)]
     HealthLevel: "health level" {
         /// Within every limit.
         Ok = 0,

@@ -8,7 +8,9 @@
 
 pub mod command;
 pub mod config_tap;
+pub mod csv_join;
 pub mod decoded;
+pub mod health_view;
 pub mod live;
 pub mod mcap_out;
 pub mod readback;

@@ -6,15 +6,17 @@ use std::fmt::Write as _;
 use iceoryx2::prelude::*;
 use ipc_types::services::Svc;
 use ipc_types::{
-    Cause, EventSample, LoopStatsSample, Mode, ObserverSample, ServiceNames, StateSample,
-    TruthSample,
+    Cause, EventSample, HealthSample, LoopStatsSample, Mode, ObserverSample, ServiceNames,
+    StateSample, TruthSample,
 };
 use serde::Serialize;
 
+use crate::health_view::render_health;
 use crate::tap::{client_node, monotonic_ns, Slot};
 use crate::MonitorError;
 use records::{
-    EventRecord, LatencyRecord, LoopStatsRecord, ObserverRecord, StateRecord, TruthRecord,
+    EventRecord, HealthRecord, LatencyRecord, LoopStatsRecord, ObserverRecord, StateRecord,
+    TruthRecord,
 };
 
 /// Which services are attached.
@@ -25,6 +27,7 @@ pub struct Attached {
     pub loop_stats: bool,
     pub events: bool,
     pub truth: bool,
+    pub health: bool,
 }
 
 /// One view of the robot, as `--once --json` prints it.
@@ -48,6 +51,10 @@ pub struct Snapshot {
     pub truth: Option<TruthRecord>,
     /// d − d̂ from the newest truth and observer samples.
     pub d_error: Option<[f64; 3]>,
+    /// The newest health sample: battery, drive temperatures, derating, torques, telemetry.
+    pub health: Option<HealthRecord>,
+    /// Age of the newest health sample, ms.
+    pub health_age_ms: Option<f64>,
 }
 
 /// The monitor's subscriptions and the newest of everything.
@@ -59,12 +66,14 @@ pub struct Monitor {
     loop_stats: Slot<LoopStatsSample>,
     events: Slot<EventSample>,
     truth: Slot<TruthSample>,
+    health: Slot<HealthSample>,
     last_state: Option<StateSample>,
     last_observer: Option<ObserverSample>,
     last_stats: Option<LoopStatsSample>,
     last_event: Option<EventSample>,
     last_fault: Option<EventSample>,
     last_truth: Option<TruthSample>,
+    last_health: Option<HealthSample>,
 }
 
 impl Monitor {
@@ -81,12 +90,14 @@ impl Monitor {
             loop_stats: Slot::default(),
             events: Slot::default(),
             truth: Slot::default(),
+            health: Slot::default(),
             last_state: None,
             last_observer: None,
             last_stats: None,
             last_event: None,
             last_fault: None,
             last_truth: None,
+            last_health: None,
         };
         m.retry_missing()?;
         let a = m.attached();
@@ -98,13 +109,15 @@ impl Monitor {
         Ok(m)
     }
 
-    /// Opens services that did not exist before (the simulator's truth, a restarted daemon).
+    /// Opens services that did not exist before (the simulator's truth, a restarted daemon, a
+    /// daemon without the health service).
     pub fn retry_missing(&mut self) -> Result<(), MonitorError> {
         self.state.retry(&self.node, &self.names)?;
         self.observer.retry(&self.node, &self.names)?;
         self.loop_stats.retry(&self.node, &self.names)?;
         self.events.retry(&self.node, &self.names)?;
         self.truth.retry(&self.node, &self.names)?;
+        self.health.retry(&self.node, &self.names)?;
         Ok(())
     }
 
@@ -115,6 +128,7 @@ impl Monitor {
             loop_stats: self.loop_stats.tap.is_some(),
             events: self.events.tap.is_some(),
             truth: self.truth.tap.is_some(),
+            health: self.health.tap.is_some(),
         }
     }
 
@@ -140,6 +154,11 @@ impl Monitor {
                 self.last_truth = Some(s);
             }
         }
+        if let Some(t) = &self.health.tap {
+            if let Some(s) = t.newest()? {
+                self.last_health = Some(s);
+            }
+        }
         if let Some(t) = &self.events.tap {
             let (last_event, last_fault) = (&mut self.last_event, &mut self.last_fault);
             t.drain(|e| {
@@ -158,11 +177,12 @@ impl Monitor {
     }
 
     /// True when every attached service that publishes continuously (state, observer, loop
-    /// statistics, truth) has delivered a sample.
+    /// statistics, truth, health) has delivered a sample.
     pub fn has_all_attached(&self) -> bool {
         self.has_essentials()
             && (self.observer.tap.is_none() || self.last_observer.is_some())
             && (self.truth.tap.is_none() || self.last_truth.is_some())
+            && (self.health.tap.is_none() || self.last_health.is_some())
     }
 
     /// True once the events service's history has arrived as far as the newest state sample
@@ -220,6 +240,10 @@ impl Monitor {
             last_fault: self.last_fault.as_ref().map(EventRecord::from),
             truth: self.last_truth.as_ref().map(TruthRecord::from),
             d_error,
+            health: self.last_health.as_ref().map(HealthRecord::from),
+            health_age_ms: self
+                .last_health
+                .map(|h| now.saturating_sub(h.t_ns) as f64 * 1e-6),
         }
     }
 }
@@ -262,6 +286,7 @@ pub fn render_text(s: &Snapshot) -> String {
         ("loop_stats", s.attached.loop_stats),
         ("events", s.attached.events),
         ("sim/truth", s.attached.truth),
+        ("health", s.attached.health),
     ]
     .iter()
     .filter(|(_, a)| !a)
@@ -353,6 +378,13 @@ pub fn render_text(s: &Snapshot) -> String {
             );
         }
         let _ = writeln!(o);
+    }
+    match &s.health {
+        Some(h) => render_health(&mut o, h, s.health_age_ms),
+        None if s.attached.health => {
+            let _ = writeln!(o, "health     (no health sample yet)");
+        }
+        None => {}
     }
     if let Some(ls) = &s.loop_stats {
         let _ = writeln!(

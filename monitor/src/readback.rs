@@ -9,8 +9,8 @@ use serde::Serialize;
 use crate::config_tap::CONFIG_ATTACHMENT;
 use crate::MonitorError;
 use records::{
-    EventRecord, FrameRecord, LoopStatsRecord, ObserverRecord, Recorded, StateRecord, TraceRow,
-    TruthRecord,
+    EventRecord, FrameRecord, HealthRecord, HealthRow, LoopStatsRecord, ObserverRecord, Recorded,
+    StateRecord, TraceRow, TruthRecord,
 };
 
 /// One channel of the file, from its summary section.
@@ -33,6 +33,9 @@ pub struct Recording {
     pub loop_stats: Vec<LoopStatsRecord>,
     pub events: Vec<EventRecord>,
     pub truths: Vec<TruthRecord>,
+    /// The robot's health (battery, drive temperatures and telemetry), in the order recorded;
+    /// empty when the daemon published none.
+    pub health: Vec<HealthRecord>,
     /// The bus frames the daemon received and sent, in the order recorded.
     pub frames: Vec<FrameRecord>,
     /// Log time of each state message, ns (equal to its `t_ns`).
@@ -201,6 +204,9 @@ fn decode_stream(
                     n if n == ipc_types::TruthSample::SCHEMA_NAME => {
                         rec.truths.push(decode(path, topic, &data)?)
                     }
+                    n if n == ipc_types::HealthSample::SCHEMA_NAME => {
+                        rec.health.push(decode(path, topic, &data)?)
+                    }
                     n if n == ipc_types::FrameSample::SCHEMA_NAME => {
                         rec.frames.push(decode(path, topic, &data)?)
                     }
@@ -233,19 +239,34 @@ pub fn trace_rows(rec: &Recording) -> Vec<TraceRow> {
     records::trace_rows(&rec.states, &rec.observers, &rec.truths)
 }
 
-/// Reads `mcap` and writes the offline mode's figures into `dir` (created if missing).
+/// Health rows for the figures, see [`records::health_rows`].
+pub fn health_rows(rec: &Recording) -> Vec<HealthRow> {
+    records::health_rows(&rec.health)
+}
+
+/// Reads `mcap` and writes into `dir` (created if missing) the offline mode's figures when it
+/// holds state samples and the health figures ([`figures::HEALTH_FIGURES`]) when it holds
+/// health samples; a recording with neither is an error.
 pub fn plot(mcap: &Path, dir: &Path, title: &str) -> Result<Vec<PathBuf>, MonitorError> {
     let rec = read(mcap)?;
     let rows = trace_rows(&rec);
-    if rows.is_empty() {
+    let health = health_rows(&rec);
+    if rows.is_empty() && health.is_empty() {
         return Err(MonitorError::Read {
             path: mcap.to_path_buf(),
-            detail: "no state messages to plot".into(),
+            detail: "no state or health messages to plot".into(),
         });
     }
     std::fs::create_dir_all(dir).map_err(|source| MonitorError::Io {
         path: dir.to_path_buf(),
         source,
     })?;
-    Ok(figures::write_figures(&rows, dir, title)?)
+    let mut written = Vec::new();
+    if !rows.is_empty() {
+        written.extend(figures::write_figures(&rows, dir, title)?);
+    }
+    if !health.is_empty() {
+        written.extend(figures::write_health_figures(&health, dir, title)?);
+    }
+    Ok(written)
 }

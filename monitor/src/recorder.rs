@@ -1,14 +1,14 @@
 //! `balanced-log`'s recorder: every service of one instance prefix to MCAP (one channel per
-//! service, the bus frames included, JSON with a JSON schema), optionally to CSV and to the Foxglove WebSocket server.
+//! service, the bus frames and the health included, JSON with a JSON schema), optionally to
+//! CSV ([`CsvJoin`]) and to the Foxglove WebSocket server.
 //!
 //! Memory is bounded: the MCAP writer streams zstd-compressed chunks to the file, the CSV writer
 //! streams rows, and the only queue (state rows waiting for their observer sample) is capped.
 
-use std::collections::VecDeque;
 use std::fs::File;
 use std::io::BufWriter;
 use std::net::SocketAddr;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -17,18 +17,17 @@ use foxglove::{Context, McapWriterHandle, PartialMetadata, RawChannel, Schema};
 use iceoryx2::prelude::*;
 use ipc_types::services::Svc;
 use ipc_types::{
-    EventSample, FrameSample, LoopStatsSample, ObserverSample, ServiceNames, StateSample,
-    TruthSample,
+    EventSample, FrameSample, HealthSample, LoopStatsSample, ObserverSample, ServiceNames,
+    StateSample, TruthSample,
 };
 use serde::Serialize;
 
 use crate::config_tap::ConfigTap;
+pub use crate::csv_join::{Attached, CsvJoin};
 use crate::decoded::{DecodedFrameRecord, DECODED_SCHEMA, DECODED_SERVICE};
 use crate::tap::{client_node, Slot};
 use crate::MonitorError;
-use records::{
-    schema_bytes, topic_name, CsvRow, ObserverRecord, Recorded, StateRecord, TruthRecord,
-};
+use records::{schema_bytes, topic_name, Recorded};
 
 /// How often missing services are looked for again and dead nodes cleaned up.
 pub const RETRY_EVERY: Duration = Duration::from_secs(1);
@@ -192,120 +191,6 @@ fn json_channel<R: schemars::JsonSchema>(
         })
 }
 
-/// Which of the joined services are attached.
-#[derive(Debug, Clone, Copy)]
-pub struct Attached {
-    pub observer: bool,
-    pub truth: bool,
-}
-
-/// State rows wait for their observer sample at most this many control periods.
-const MAX_PENDING: usize = 256;
-/// Observer samples kept for the join.
-const OBSERVER_WINDOW: usize = 512;
-
-/// Joins state with observer (by sequence number) and truth (by time) and writes CSV rows.
-pub struct CsvJoin {
-    writer: csv::Writer<BufWriter<File>>,
-    pending: VecDeque<StateSample>,
-    observers: VecDeque<ObserverSample>,
-    truths: VecDeque<TruthSample>,
-    t0: Option<u64>,
-    pub rows: u64,
-}
-
-impl CsvJoin {
-    pub fn create(path: &Path) -> Result<Self, MonitorError> {
-        let file = File::create(path).map_err(|source| MonitorError::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
-        Ok(Self {
-            writer: csv::Writer::from_writer(BufWriter::new(file)),
-            pending: VecDeque::with_capacity(MAX_PENDING + 1),
-            observers: VecDeque::with_capacity(OBSERVER_WINDOW + 1),
-            truths: VecDeque::with_capacity(OBSERVER_WINDOW + 1),
-            t0: None,
-            rows: 0,
-        })
-    }
-
-    pub fn state(&mut self, s: &StateSample) {
-        self.pending.push_back(*s);
-    }
-
-    pub fn observer(&mut self, o: &ObserverSample) {
-        self.observers.push_back(*o);
-        if self.observers.len() > OBSERVER_WINDOW {
-            self.observers.pop_front();
-        }
-    }
-
-    pub fn truth(&mut self, t: &TruthSample) {
-        self.truths.push_back(*t);
-        if self.truths.len() > OBSERVER_WINDOW {
-            self.truths.pop_front();
-        }
-    }
-
-    /// Writes the rows that can be joined now; with `all`, every pending row.
-    /// A row waits for the observer sample of its period and for a truth sample at least as
-    /// new, unless those services are not attached or it has waited `MAX_PENDING` periods.
-    pub fn flush(&mut self, all: bool, attached: Attached) -> Result<(), MonitorError> {
-        while let Some(state) = self.pending.front().copied() {
-            let exact = self.observers.iter().rev().find(|o| o.seq == state.seq);
-            let newest_seq = self.observers.back().map(|o| o.seq);
-            let observer_ready =
-                exact.is_some() || !attached.observer || newest_seq.is_some_and(|n| n > state.seq);
-            let truth_ready =
-                !attached.truth || self.truths.back().is_some_and(|t| t.t_ns >= state.t_ns);
-            let ready = all || self.pending.len() > MAX_PENDING || (observer_ready && truth_ready);
-            if !ready {
-                break;
-            }
-            let observer = exact.copied().or_else(|| {
-                self.observers
-                    .iter()
-                    .rev()
-                    .find(|o| o.seq < state.seq)
-                    .copied()
-            });
-            self.pending.pop_front();
-            self.write(&state, observer)?;
-        }
-        Ok(())
-    }
-
-    fn write(
-        &mut self,
-        s: &StateSample,
-        observer: Option<ObserverSample>,
-    ) -> Result<(), MonitorError> {
-        let t0 = *self.t0.get_or_insert(s.t_ns);
-        // The newest truth sample taken no later than the state sample.
-        let truth = self.truths.iter().rev().find(|t| t.t_ns <= s.t_ns);
-        let row = CsvRow::join(
-            t0,
-            StateRecord::from(s),
-            observer.as_ref().map(ObserverRecord::from).as_ref(),
-            truth.map(TruthRecord::from).as_ref(),
-        );
-        self.writer
-            .serialize(&row)
-            .map_err(|e| MonitorError::Csv(e.to_string()))?;
-        self.rows += 1;
-        Ok(())
-    }
-
-    pub fn finish(mut self, attached: Attached) -> Result<u64, MonitorError> {
-        self.flush(true, attached)?;
-        self.writer
-            .flush()
-            .map_err(|e| MonitorError::Csv(e.to_string()))?;
-        Ok(self.rows)
-    }
-}
-
 /// The address the live server listens on when `--live` names none.
 pub const DEFAULT_LIVE: &str = "127.0.0.1:8765";
 
@@ -323,6 +208,8 @@ pub struct Recording {
     loop_stats: Recorder<LoopStatsSample>,
     events: Recorder<EventSample>,
     truth: Recorder<TruthSample>,
+    /// Optional like the truth: a daemon without the health service is recorded without it.
+    health: Recorder<HealthSample>,
     frames: Recorder<FrameSample>,
     /// The frames decoded, written beside them (`/P/frames/decoded`).
     decoded: Option<Arc<RawChannel>>,
@@ -377,6 +264,7 @@ impl Recording {
             loop_stats: Recorder::new(&prefix),
             events: Recorder::new(&prefix),
             truth: Recorder::new(&prefix),
+            health: Recorder::new(&prefix),
             frames: Recorder::new(&prefix),
             decoded: None,
             decoded_buf: Vec::with_capacity(512),
@@ -407,6 +295,9 @@ impl Recording {
         }
         if self.truth.retry(node, names, ctx)? {
             attached.push(self.truth.summary.topic.clone());
+        }
+        if self.health.retry(node, names, ctx)? {
+            attached.push(self.health.summary.topic.clone());
         }
         if self.frames.retry(node, names, ctx)? {
             attached.push(self.frames.summary.topic.clone());
@@ -447,6 +338,7 @@ impl Recording {
         })?;
         n += self.loop_stats.drain(|_| {})?;
         n += self.events.drain(|_| {})?;
+        n += self.health.drain(|_| {})?;
         let (decoded, buf) = (&self.decoded, &mut self.decoded_buf);
         n += self.frames.drain(|f| {
             if let Some(channel) = decoded {
@@ -567,6 +459,7 @@ impl Recording {
                 self.loop_stats.summary.clone(),
                 self.events.summary.clone(),
                 self.truth.summary.clone(),
+                self.health.summary.clone(),
                 self.frames.summary.clone(),
             ],
             csv_rows,

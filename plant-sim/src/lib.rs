@@ -3,6 +3,7 @@
 
 pub mod drives;
 pub mod offline;
+pub mod power;
 pub mod realtime;
 pub mod sim_config;
 pub mod study;

@@ -1,6 +1,8 @@
 //! `balanced-sim run`: the robot as a process on the bus. Two emulated ODrive axes and an IMU
 //! exchange CANSimple frames with the daemon; the torques they apply drive the nonlinear plant
-//! of `control`, integrated in real time; the ground truth is published over iceoryx2.
+//! of `control`, integrated in real time; the ground truth is published over iceoryx2. The
+//! drives' power side (`power`: battery, motor currents and temperatures) is stepped with the
+//! same torques and the wheels' rates, and the axes report it and trip on it as ODrives do.
 //!
 //! Until both axes first reach closed-loop control the robot is held upright at rest (it
 //! stands on its stand); from then on it is free, and time zero of the disturbance is that
@@ -25,7 +27,8 @@ use rand::{Rng, SeedableRng};
 use rand_distr::{Distribution, Normal};
 use sim::{Disturbance, MAX_PLANT_STEP_S};
 
-use crate::drives::Axis;
+use crate::drives::{self, Axis, Cadence};
+use crate::power::PowerModel;
 use crate::sim_config::{DisturbanceProfile, SimConfig};
 
 /// Named scenarios: the disturbance acting on the plant.
@@ -195,6 +198,14 @@ impl Robot {
     }
 }
 
+/// A wheel's angle and rate relative to the body, rad and rad/s, as its encoder sees them;
+/// `side` is 1 for the right wheel, −1 for the left.
+fn wheel_motion(p: &PlantState, side: f64, r: f64, d_bar: f64) -> (f64, f64) {
+    let angle = (p.x + side * p.delta * d_bar / 2.0) / r - p.theta;
+    let rate = (p.v + side * p.omega * d_bar / 2.0) / r - p.theta_dot;
+    (angle, rate)
+}
+
 /// Runs until `stop` is set.
 pub fn run(cfg: &SimConfig, spec: &BusSpec, scenario: Scenario, stop: &AtomicBool) -> Result<()> {
     run_with_faults(cfg, spec, scenario, Faults::default(), stop)
@@ -272,7 +283,10 @@ pub fn run_with_faults(
     let h = 1.0 / cfg.rate_hz;
     let period = Duration::from_secs_f64(h);
     let watchdog_ns = (d.watchdog_timeout_ms * 1e6) as u64;
-    let heartbeat_every = ((d.heartbeat_interval_ms * 1e-3) / h).round().max(1.0) as u64;
+    let heartbeat = Cadence::new(d.heartbeat_interval_ms, h);
+    let telemetry = Cadence::new(cfg.power.telemetry_interval_ms, h);
+    let mut power = PowerModel::new(&cfg.power);
+    drives::update_from_power(&mut axes, &power, 0.0);
     let mut to_sim = Link::new(cfg.bus);
     let mut to_daemon = Link::new(cfg.bus);
     let started = Instant::now();
@@ -284,6 +298,8 @@ pub fn run_with_faults(
     let mut frames_sent_ns = 0u64;
     let mut silent = false;
     tracing::info!(bus = %spec, rate_hz = cfg.rate_hz, ?scenario, ?faults, prefix = names.prefix(), "balanced-sim running");
+    let [right, left] = [0, 1].map(|i| power.axis(i));
+    tracing::info!(bus_v = right.bus_voltage_v, soc = power.battery().soc(), motor_c = ?[right.motor_c, left.motor_c], fet_c = ?[right.fet_c, left.fet_c], dead_motor = ?power.dead_motor(), "power side");
 
     while !stop.load(Ordering::Relaxed) {
         let now_ns = started.elapsed().as_nanos() as u64;
@@ -310,11 +326,12 @@ pub fn run_with_faults(
             robot.released = true;
             tracing::info!("drives armed: the robot leaves its stand");
         }
-        let limit = d.torque_limit_nm as f32;
+        // The drives' own limit is at the wheel; a dead motor produces none of its command.
+        let motor_limit = (d.torque_limit_nm / f64::from(d.gear_ratio)) as f32;
+        let commanded = axes.map(|a| f64::from(a.applied_motor_torque(motor_limit)));
         let tau = [0, 1].map(|i| {
-            wheels[i]
-                .motor_nm_to_wheel_nm(axes[i].applied_motor_torque(f32::INFINITY))
-                .clamp(-limit, limit) as f64
+            let produced = power.produced_torque(i, commanded[i]) as f32;
+            f64::from(wheels[i].motor_nm_to_wheel_nm(produced))
         });
         robot.step(
             h,
@@ -341,6 +358,11 @@ pub fn run_with_faults(
 
         // Sensors, after the step: what the robot looks like now.
         let p = robot.state;
+        let wheel = [1.0, -1.0].map(|side| wheel_motion(&p, side, r, d_bar));
+        let motor_turns_s =
+            [0, 1].map(|i| f64::from(wheels[i].wheel_rad_s_to_motor_vel(wheel[i].1 as f32)));
+        power.step(h, commanded, motor_turns_s);
+        drives::update_from_power(&mut axes, &power, robot.t);
         let dist = if robot.released {
             robot.disturbance.at(robot.t)
         } else {
@@ -358,10 +380,7 @@ pub fn run_with_faults(
             to_daemon.push(step, imu_pitch.encode(), &mut rng);
             to_daemon.push(step, imu_yaw.encode(), &mut rng);
         }
-        for (i, side) in [(0usize, 1.0f64), (1, -1.0)] {
-            // Encoders turn with the wheel relative to the body.
-            let angle = (p.x + side * p.delta * d_bar / 2.0) / r - p.theta;
-            let rate = (p.v + side * p.omega * d_bar / 2.0) / r - p.theta_dot;
+        for (i, (angle, rate)) in wheel.into_iter().enumerate() {
             let m = Message::EncoderEstimates {
                 node: axes[i].node,
                 pos_turns: quantise(wheels[i].wheel_rad_to_motor_turns(angle as f32)),
@@ -370,8 +389,13 @@ pub fn run_with_faults(
             if !silence.is_some_and(|s| s.encoder(i)) {
                 to_daemon.push(step, m.encode(), &mut rng);
             }
-            if step.is_multiple_of(heartbeat_every) {
+            if heartbeat.due(step) {
                 to_daemon.push(step, axes[i].heartbeat().encode(), &mut rng);
+            }
+            if telemetry.due(step) {
+                for m in axes[i].telemetry() {
+                    to_daemon.push(step, m.encode(), &mut rng);
+                }
             }
         }
         while let Some(frame) = to_daemon.due(step) {
@@ -407,7 +431,17 @@ pub fn run_with_faults(
             None => next = Instant::now(),
         }
     }
-    tracing::info!(steps = step, fallen = robot.fallen, "balanced-sim stopped");
+    let (lowest_bus_v, peak_battery_a) = power.extremes();
+    let b = power.battery();
+    tracing::info!(
+        steps = step,
+        fallen = robot.fallen,
+        soc = b.soc(),
+        bus_v = b.terminal_v(),
+        lowest_bus_v,
+        peak_battery_a,
+        "balanced-sim stopped"
+    );
     Ok(())
 }
 

@@ -5,6 +5,7 @@
 //!   `schemars` from the same definition;
 //! - [`csv_row`]: the CSV row `balanced-log --csv` writes, built from those records;
 //! - [`frame`]: the JSON record of a bus frame and its `candump -L` line;
+//! - [`health`]: the JSON record of the robot's health and the rows its figures plot;
 //! - [`trace`]: a recording read back into the [`TraceRow`]s that the figures plot.
 //!
 //! The payloads themselves (`#[repr(C)]`, zero-copy) are `ipc_types`'; this crate is what a
@@ -12,11 +13,13 @@
 
 pub mod csv_row;
 pub mod frame;
+pub mod health;
 pub mod message;
 pub mod trace;
 
 use ipc_types::{
-    EventSample, FrameSample, LoopStatsSample, ObserverSample, StateSample, Topic, TruthSample,
+    EventSample, FrameSample, HealthSample, LoopStatsSample, ObserverSample, StateSample, Topic,
+    TruthSample,
 };
 use schemars::generate::SchemaSettings;
 use schemars::JsonSchema;
@@ -27,6 +30,7 @@ pub use trace::TraceRow;
 
 pub use csv_row::CsvRow;
 pub use frame::{CandumpError, CandumpLine, FrameRecord};
+pub use health::{health_level_name, health_rows, DriveHealthRecord, HealthRecord, HealthRow};
 pub use message::{
     cause_name, mode_name, EventRecord, LatencyRecord, LoopStatsRecord, ObserverRecord,
     StateRecord, TruthRecord,
@@ -87,6 +91,12 @@ recorded!(
     TruthRecord,
     "sim/truth",
     "balanced.TruthSample.v1"
+);
+recorded!(
+    HealthSample,
+    HealthRecord,
+    "health",
+    "balanced.HealthSample.v1"
 );
 
 recorded!(

@@ -17,13 +17,19 @@ use serde::{Deserialize, Deserializer, Serialize};
 
 /// Deserialisation that reads `null` back as NaN where a float is expected (serde_json writes
 /// non-finite floats as `null`).
-trait Lenient: Sized {
+pub(crate) trait Lenient: Sized {
     fn lenient<'de, D: Deserializer<'de>>(d: D) -> Result<Self, D::Error>;
 }
 
 impl Lenient for f64 {
     fn lenient<'de, D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
         Option::<f64>::deserialize(d).map(|v| v.unwrap_or(f64::NAN))
+    }
+}
+
+impl Lenient for f32 {
+    fn lenient<'de, D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        Option::<f32>::deserialize(d).map(|v| v.unwrap_or(f32::NAN))
     }
 }
 
@@ -36,7 +42,7 @@ where
     }
 }
 
-fn lenient<'de, D: Deserializer<'de>, T: Lenient>(d: D) -> Result<T, D::Error> {
+pub(crate) fn lenient<'de, D: Deserializer<'de>, T: Lenient>(d: D) -> Result<T, D::Error> {
     T::lenient(d)
 }
 

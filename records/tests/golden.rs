@@ -4,10 +4,11 @@
 //! field's name, order, type or float formatting breaks this test.
 
 use ipc_types::{
-    histogram_bucket, Cause, EventSample, LatencySummary, LoopInput, LoopStatsSample, Mode,
-    ObserverSample, StateSample, Text, TruthSample, HISTOGRAM_BUCKETS, NO_SENSOR_FRAME,
+    histogram_bucket, Cause, DriveHealth, EventSample, HealthLevel, HealthSample, LatencySummary,
+    LoopInput, LoopStatsSample, Mode, ObserverSample, StateSample, Text, TruthSample,
+    HISTOGRAM_BUCKETS, NO_SENSOR_FRAME,
 };
-use records::{CsvRow, ObserverRecord, Recorded, StateRecord, TruthRecord};
+use records::{CsvRow, HealthRecord, ObserverRecord, Recorded, StateRecord, TruthRecord};
 
 const MESSAGES: &str = include_str!("golden/messages.jsonl");
 const CSV: &str = include_str!("golden/join.csv");
@@ -150,6 +151,71 @@ fn event() -> EventSample {
     }
 }
 
+/// Two health samples: just after start (the left drive's telemetry incomplete, no firmware
+/// version yet, a NaN current), then warm and derated, the right drive on unreleased firmware.
+fn healths() -> Vec<HealthSample> {
+    let right = DriveHealth {
+        bus_voltage_v: 24.6,
+        bus_current_a: 1.25,
+        fet_temp_c: 41.5,
+        motor_temp_c: 38.0,
+        iq_setpoint_a: 2.0,
+        iq_measured_a: 1.875,
+        torque_target_nm: 0.05,
+        torque_estimate_nm: 0.046875,
+        torque_command_nm: 0.05,
+        derate: 1.0,
+        oldest_ms: 12,
+        fw: [0, 0, 0, 0],
+    };
+    let left = DriveHealth {
+        oldest_ms: u32::MAX,
+        ..Default::default()
+    };
+    let start = HealthSample {
+        seq: 0,
+        t_ns: 5_000_000_000,
+        drives: [right, left],
+        battery_v: 24.6,
+        battery_current_a: f32::NAN,
+        soc: 0.8125,
+        battery_level: HealthLevel::Ok.code(),
+        thermal_level: HealthLevel::Ok.code(),
+        level: HealthLevel::Limp.code(),
+        reserved: [0; 1],
+    };
+    let warm = HealthSample {
+        seq: 1,
+        t_ns: 5_040_000_000,
+        drives: [
+            DriveHealth {
+                fet_temp_c: 78.25,
+                motor_temp_c: 92.5,
+                torque_command_nm: -0.125,
+                torque_estimate_nm: -0.1,
+                derate: 0.75,
+                fw: [0, 6, 10, 1],
+                ..right
+            },
+            DriveHealth {
+                fet_temp_c: 40.0,
+                motor_temp_c: 35.5,
+                oldest_ms: 20,
+                fw: [0, 6, 10, 0],
+                ..right
+            },
+        ],
+        battery_v: 22.1,
+        battery_current_a: 3.5,
+        soc: 0.25,
+        battery_level: HealthLevel::Warn.code(),
+        thermal_level: HealthLevel::Warn.code(),
+        level: HealthLevel::Warn.code(),
+        reserved: [0; 1],
+    };
+    vec![start, warm]
+}
+
 fn line<T: Recorded>(sample: &T) -> String {
     serde_json::to_string(&sample.record()).expect("a record serialises") + "\n"
 }
@@ -166,6 +232,9 @@ fn json_messages_are_byte_identical() {
     out += &line(&truth());
     out += &line(&loop_stats());
     out += &line(&event());
+    for h in &healths() {
+        out += &line(h);
+    }
     if std::env::var_os("RECORDS_WRITE_GOLDEN").is_some() {
         let path = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/golden/messages.jsonl");
         std::fs::write(path, &out).expect("write the golden messages");
@@ -180,6 +249,30 @@ fn json_messages_read_back_to_the_same_bytes() {
     for s in &states() {
         let back: StateRecord = serde_json::from_str(lines.next().expect("a line")).expect("de");
         assert_eq!(line(s), serde_json::to_string(&back).expect("ser") + "\n");
+    }
+    // The health samples are the last lines; read back, they serialise to the same bytes and
+    // convert back into their payloads (the NaN current as NaN).
+    let lines: Vec<&str> = MESSAGES.lines().collect();
+    let healths = healths();
+    let tail = &lines[lines.len() - healths.len()..];
+    for (h, text) in healths.iter().zip(tail) {
+        let back: HealthRecord = serde_json::from_str(text).expect("de");
+        assert_eq!(line(h), serde_json::to_string(&back).expect("ser") + "\n");
+        let payload = HealthSample::from(&back);
+        if h.battery_current_a.is_nan() {
+            assert!(payload.battery_current_a.is_nan());
+            let h = HealthSample {
+                battery_current_a: 0.0,
+                ..*h
+            };
+            let payload = HealthSample {
+                battery_current_a: 0.0,
+                ..payload
+            };
+            assert_eq!(payload, h);
+        } else {
+            assert_eq!(payload, *h);
+        }
     }
 }
 
@@ -215,6 +308,7 @@ fn json_schemas_are_pinned() {
         records::schema_bytes::<records::LoopStatsRecord>(),
         records::schema_bytes::<records::EventRecord>(),
         records::schema_bytes::<TruthRecord>(),
+        records::schema_bytes::<HealthRecord>(),
     ];
     let mut out = String::new();
     for bytes in schemas {

@@ -11,12 +11,11 @@ use std::time::Duration;
 use daemon::config::DaemonConfig;
 use daemon::control_loop::{is_sensor_reading, ControlLoop, Input, Sink};
 use daemon::rt::{Clock, Tick};
-use daemon::safety::Request;
 use drivers::{
     frame_of, BusState, BusStats, CanBus, CanFrame, Message, NodeMap, RecvError, SendError,
 };
 use ipc_types::{
-    EventSample, FrameDirection, FrameSample, LoopInput, ObserverSample, StateSample,
+    EventSample, FrameDirection, FrameSample, HealthSample, LoopInput, ObserverSample, StateSample,
     NO_SENSOR_FRAME,
 };
 
@@ -92,6 +91,7 @@ pub struct PeriodOutput {
     pub observers: Vec<ObserverSample>,
     pub events: Vec<EventSample>,
     pub frames: Vec<FrameSample>,
+    pub health: Vec<HealthSample>,
 }
 
 impl PeriodOutput {
@@ -100,6 +100,7 @@ impl PeriodOutput {
         self.observers.clear();
         self.events.clear();
         self.frames.clear();
+        self.health.clear();
     }
 }
 
@@ -116,21 +117,15 @@ impl Sink for PeriodOutput {
     fn frame(&mut self, sample: &FrameSample) {
         self.frames.push(*sample);
     }
+    fn health(&mut self, sample: &HealthSample) {
+        self.health.push(*sample);
+    }
 }
 
-/// The input the loop was handed in a recorded period.
+/// The input the loop was handed in a recorded period; an unknown code is no input.
 fn input_of(state: &StateSample) -> Option<Input> {
-    match LoopInput::try_from(state.input).ok()? {
-        LoopInput::None => None,
-        LoopInput::Arm => Some(Input::Request(Request::Arm)),
-        LoopInput::Disarm => Some(Input::Request(Request::Disarm)),
-        LoopInput::EStop => Some(Input::Request(Request::EStop)),
-        LoopInput::Stop => Some(Input::Request(Request::Stop)),
-        LoopInput::SetVelocity => Some(Input::SetVelocity {
-            v: state.input_v,
-            omega: state.input_omega,
-        }),
-    }
+    let kind = LoopInput::try_from(state.input).ok()?;
+    Input::from_recorded(kind, state.input_v, state.input_omega)
 }
 
 /// The loop of one configuration, run on recorded periods.

@@ -53,6 +53,7 @@ fn replayed(s: StateSample, frames: Vec<FrameSample>) -> PeriodOutput {
         }],
         events: Vec::new(),
         frames,
+        health: Vec::new(),
     }
 }
 

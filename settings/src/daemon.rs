@@ -1,11 +1,13 @@
 //! The daemon's sections of a configuration file (`[rt]`, `[bus]`, `[drives]`, `[safety]`,
-//! `[reference]`, `[ipc]`) as plain typed values: every key required unless it says otherwise,
+//! `[reference]`, `[ipc]`, `[health]`) as plain typed values: every key required unless it says otherwise,
 //! unknown keys refused. Their bounds and cross-checks are the daemon's (`daemon::config`).
 
 use std::path::PathBuf;
 
 use serde::de::IgnoredAny;
 use serde::Deserialize;
+
+pub use crate::health::{BatteryConfig, HealthConfig, StallConfig, TemperatureConfig};
 
 /// Real-time scheduling of the control thread.
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
@@ -142,6 +144,7 @@ pub struct DaemonSections {
     pub safety: SafetyConfig,
     pub reference: ReferenceConfig,
     pub ipc: IpcConfig,
+    pub health: HealthConfig,
 }
 
 /// The whole file as the daemon reads it: the controller's keys are accepted (their contents
@@ -163,6 +166,7 @@ pub(crate) struct DaemonFile {
     safety: SafetyConfig,
     reference: ReferenceConfig,
     ipc: IpcConfig,
+    health: HealthConfig,
 }
 
 impl From<DaemonFile> for DaemonSections {
@@ -174,6 +178,7 @@ impl From<DaemonFile> for DaemonSections {
             safety: f.safety,
             reference: f.reference,
             ipc: f.ipc,
+            health: f.health,
         }
     }
 }

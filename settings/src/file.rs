@@ -17,7 +17,15 @@ use crate::read::{read, resolve};
 
 /// Top-level sections of a configuration file that belong to the daemon, not the controller.
 /// The controller's part skips these and refuses any other unknown key.
-pub const DAEMON_SECTIONS: &[&str] = &["rt", "bus", "drives", "safety", "reference", "ipc"];
+pub const DAEMON_SECTIONS: &[&str] = &[
+    "rt",
+    "bus",
+    "drives",
+    "safety",
+    "reference",
+    "ipc",
+    "health",
+];
 
 /// The controller's settings as they appear in a configuration file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

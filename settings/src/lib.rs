@@ -8,6 +8,7 @@
 pub mod daemon;
 pub mod error;
 pub mod file;
+pub mod health;
 pub mod profile;
 pub mod read;
 pub mod sources;

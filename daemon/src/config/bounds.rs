@@ -40,3 +40,40 @@ pub const PERIOD_MS_MAX: f64 = 1e3 / *RATE_HZ.start();
 pub const SENSOR_SILENCE_TO_ZERO_TORQUE_MS_MAX: f64 = SENSOR_STALE_MS_MAX + 2.0 * PERIOD_MS_MAX;
 /// …and from a drive's last heartbeat, the heartbeat timeout and two periods.
 pub const DRIVE_SILENCE_TO_ZERO_TORQUE_MS_MAX: f64 = HEARTBEAT_TIMEOUT_MS_MAX + 2.0 * PERIOD_MS_MAX;
+
+/// `health.telemetry_period_ms`: a threshold crossing is acted on within one of these and a
+/// control period, so at most 200 ms (a battery sags and a motor heats over seconds); at least
+/// 10 ms (8 telemetry frames per period from two drives stay a few % of a 1 Mbit/s bus).
+pub const TELEMETRY_PERIOD_MS: RangeInclusive<f64> = 10.0..=200.0;
+/// `health.publish_interval_ms`.
+pub const HEALTH_PUBLISH_MS: RangeInclusive<f64> = 10.0..=1000.0;
+/// Reference deceleration when tracking stops, m/s² (rad/s² for the yaw rate): slow enough to
+/// keep balancing, fast enough to stop a 3 m/s reference within 30 s.
+pub const STOP_DECEL: RangeInclusive<f64> = 0.1..=5.0;
+/// `health.stop_timeout_ms`: a controlled stop idles the drives within this.
+pub const STOP_TIMEOUT_MS: RangeInclusive<f64> = 500.0..=30_000.0;
+/// Li-ion cells in series: 1 to 24 (a 100 V bus).
+pub const CELLS: RangeInclusive<u32> = 1..=24;
+/// Per-cell voltage thresholds, V: the range a Li-ion cell is used in.
+pub const CELL_V: RangeInclusive<f64> = 2.5..=4.3;
+/// `health.battery.cell_hysteresis_v`.
+pub const CELL_HYSTERESIS_V: RangeInclusive<f64> = 0.01..=0.5;
+/// Pack internal resistance, Ω.
+pub const INTERNAL_RESISTANCE_OHM: RangeInclusive<f64> = 0.0..=2.0;
+/// `health.battery.filter_ms`: long enough to ride out a torque peak's sag, short enough that
+/// a filtered crossing lags the real one by well under a second.
+pub const BATTERY_FILTER_MS: RangeInclusive<f64> = 10.0..=2000.0;
+/// Temperature thresholds, °C.
+pub const TEMPERATURE_C: RangeInclusive<f64> = 0.0..=150.0;
+/// `health.temperature.derate_floor`: a floor near zero would be idling by another name, and a
+/// balancer that cannot hold itself up falls.
+pub const DERATE_FLOOR: RangeInclusive<f64> = 0.25..=1.0;
+/// `health.temperature.hysteresis_c`.
+pub const TEMPERATURE_HYSTERESIS_C: RangeInclusive<f64> = 1.0..=30.0;
+/// `health.stall.duration_ms`: at least a few telemetry messages, at most a second of a motor
+/// that does not push.
+pub const STALL_MS: RangeInclusive<f64> = 20.0..=1000.0;
+/// `health.stall.relative_tolerance`.
+pub const STALL_RELATIVE: RangeInclusive<f64> = 0.0..=1.0;
+/// `health.stall.iq_tolerance_a`.
+pub const STALL_IQ_A: RangeInclusive<f64> = 0.1..=100.0;

@@ -11,7 +11,7 @@ use settings::{ConfigError, DaemonSections};
 
 use super::bounds;
 
-fn invalid(key: &str, reason: impl Into<String>) -> ConfigError {
+pub(super) fn invalid(key: &str, reason: impl Into<String>) -> ConfigError {
     ConfigError::Invalid {
         key: key.to_string(),
         reason: reason.into(),
@@ -243,6 +243,7 @@ pub(super) fn validate_fields(
         bounds::RECORDER_WAIT_MS,
         "ms",
     )?;
+    super::health::validate(&file.health, d.motor_torque_max_nm)?;
     Ok(())
 }
 

@@ -30,6 +30,7 @@ fn healthy(now: u64) -> Observation {
         bus_errors: 0,
         request: None,
         foreign: None,
+        health: HealthGate::default(),
     }
 }
 

@@ -30,6 +30,32 @@ pub struct Script {
     pub axis_error: [AtomicU32; 2],
 }
 
+/// A healthy drive's four telemetry messages.
+pub fn healthy_telemetry(node: NodeId) -> [Message; 4] {
+    [
+        Message::BusVoltageCurrent {
+            node,
+            voltage_v: 24.0,
+            current_a: 1.5,
+        },
+        Message::Temperature {
+            node,
+            fet_c: 35.0,
+            motor_c: 40.0,
+        },
+        Message::Iq {
+            node,
+            setpoint_a: 0.0,
+            measured_a: 0.0,
+        },
+        Message::Torques {
+            node,
+            target_nm: 0.0,
+            estimate_nm: 0.0,
+        },
+    ]
+}
+
 pub struct FakeRobot {
     pub script: Arc<Script>,
     pub received: Arc<Mutex<Vec<Received>>>,
@@ -84,6 +110,12 @@ impl FakeRobot {
                         }
                         .encode(),
                     );
+                    // Telemetry as a healthy drive set to send it every 25 ms does.
+                    if k.is_multiple_of(25) {
+                        for m in healthy_telemetry(*node) {
+                            let _ = endpoint.send(&m.encode());
+                        }
+                    }
                     if k.is_multiple_of(10) {
                         let _ = endpoint.send(
                             &Message::Heartbeat {

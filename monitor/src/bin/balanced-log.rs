@@ -63,7 +63,8 @@ enum Cmd {
         #[arg(long, default_value = "can0")]
         iface: String,
     },
-    /// Render the offline mode's figures from a recording.
+    /// Render the offline mode's figures from a recording, and its health figures when it has
+    /// health samples.
     Plot {
         /// The MCAP file written by balanced-log.
         file: PathBuf,
@@ -167,6 +168,10 @@ fn info(file: &std::path::Path) -> Result<()> {
         (
             "FrameSample",
             range(rec.frames.iter().map(|s| s.seq).collect()),
+        ),
+        (
+            "HealthSample",
+            range(rec.health.iter().map(|s| s.seq).collect()),
         ),
     ];
     println!("{}", file.display());
