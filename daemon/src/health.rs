@@ -171,6 +171,8 @@ pub struct Health {
     /// Filtered bus voltage per cell, V, when it was last updated, and each drive's bus
     /// reading last folded in.
     cell_v: Option<f64>,
+    /// The newest reading per cell, unfiltered, V.
+    raw_cell_v: Option<f64>,
     filtered_at_ns: u64,
     bus_at_ns: [Option<u64>; 2],
     battery_current_a: f64,
@@ -195,6 +197,7 @@ impl Health {
         Self {
             limits,
             cell_v: None,
+            raw_cell_v: None,
             filtered_at_ns: 0,
             bus_at_ns: [None; 2],
             battery_current_a: 0.0,

@@ -11,7 +11,9 @@ use std::time::{Duration, Instant};
 
 use drivers::BusSpec;
 use ipc_types::services::{node, subscribe};
-use ipc_types::{EventSample, Mode, ObserverSample, ServiceNames, StateSample, TruthSample};
+use ipc_types::{
+    EventSample, HealthSample, Mode, ObserverSample, ServiceNames, StateSample, TruthSample,
+};
 
 /// The workspace root.
 pub fn repo() -> PathBuf {
@@ -131,6 +133,7 @@ pub struct Recording {
     pub observer: Vec<ObserverSample>,
     pub truth: Vec<TruthSample>,
     pub events: Vec<EventSample>,
+    pub health: Vec<HealthSample>,
 }
 
 /// Subscribes to a daemon's and a simulator's services and records them on a thread.
@@ -152,20 +155,21 @@ impl Collector {
             let n = node(&format!("e2e-collector-{}", std::process::id())).unwrap();
             let deadline = Instant::now() + timeout;
             let open = |deadline: Instant| loop {
-                if let (Ok(s), Ok(o), Ok(t), Ok(e)) = (
+                if let (Ok(s), Ok(o), Ok(t), Ok(e), Ok(h)) = (
                     subscribe::<StateSample>(&n, &names),
                     subscribe::<ObserverSample>(&n, &names),
                     subscribe::<TruthSample>(&n, &names),
                     subscribe::<EventSample>(&n, &names),
+                    subscribe::<HealthSample>(&n, &names),
                 ) {
-                    return Some((s, o, t, e));
+                    return Some((s, o, t, e, h));
                 }
                 if Instant::now() > deadline {
                     return None;
                 }
                 std::thread::sleep(Duration::from_millis(20));
             };
-            let Some((s, o, t, e)) = open(deadline) else {
+            let Some((s, o, t, e, h)) = open(deadline) else {
                 let _ = ready_tx.send(false);
                 return;
             };
@@ -184,6 +188,9 @@ impl Collector {
                     }
                     while let Ok(Some(x)) = e.receive() {
                         d.events.push(*x);
+                    }
+                    while let Ok(Some(x)) = h.receive() {
+                        d.health.push(*x);
                     }
                 }
                 std::thread::sleep(Duration::from_millis(2));

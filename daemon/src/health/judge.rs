@@ -106,6 +106,7 @@ impl Health {
             });
         }
         if let Some((at, cell)) = newest {
+            self.raw_cell_v = Some(cell);
             // A long gap weighs at most one time constant.
             let dt = (at.saturating_sub(self.filtered_at_ns) as f64 * 1e-9).min(l.filter_s);
             self.filtered_at_ns = at;
@@ -120,8 +121,17 @@ impl Health {
         };
         let rest_v = cell_v + current * l.internal_resistance_ohm / l.cells;
         self.soc = soc_of_ocv(rest_v);
-        self.battery =
+        let filtered =
             level_with_hysteresis(cell_v, self.battery, &l.cell_v, true, l.cell_hysteresis_v);
+        // A reading below the stop level stops tracking at once, filter or not: a weak battery
+        // under a step load nears the drives' undervoltage trip faster than the filter follows,
+        // and accelerating would sag it further.
+        let sagged = self.raw_cell_v.is_some_and(|v| v < l.cell_v[2]);
+        self.battery = if sagged {
+            filtered.max(HealthLevel::Limp)
+        } else {
+            filtered
+        };
     }
 
     /// The hotter of FET and motor (relative to its limits) sets the wheel's derating and level.
@@ -229,9 +239,10 @@ impl Health {
         let cause = match k {
             0 => {
                 let (v, i, soc) = self.battery();
+                let raw = self.raw_cell_v.unwrap_or(0.0) * l.cells;
                 let _ = write!(
                     t,
-                    "battery {}: {v:.2} V ({:.3} V/cell), {i:.1} A, {:.0} %",
+                    "battery {}: {v:.2} V ({:.3} V/cell; {raw:.2} V now), {i:.1} A, {:.0} %",
                     what(now[k]),
                     self.cell_v.unwrap_or(0.0),
                     soc * 100.0
@@ -289,7 +300,7 @@ fn what(level: HealthLevel) -> &'static str {
     match level {
         HealthLevel::Ok => "within limits",
         HealthLevel::Warn => "warning",
-        HealthLevel::Limp => "tracking stopped, still balancing",
-        HealthLevel::Stop => "controlled stop",
+        HealthLevel::Limp => "limp (no tracking, no arming; balancing goes on)",
+        HealthLevel::Stop => "at its stop level (controlled stop)",
     }
 }

@@ -91,11 +91,17 @@ fn a_sag_shorter_than_the_filter_does_not_stop_a_sustained_one_does_in_its_own_p
     let mut h = Health::new(limits());
     let d = feed(&mut h, 0, 2000, 22.8, true);
     assert_eq!(d.level, HealthLevel::Ok, "3.8 V/cell");
-    // One telemetry period at 19 V (3.17 V/cell): the filter moves a tenth of the way.
-    let d = h.step(2050 * MS, &drives(2050 * MS, 19.0, [40.0; 2]), true, false);
+    // One telemetry period at 20.0 V (3.33 V/cell): the filter moves a tenth of the way.
+    let d = h.step(2050 * MS, &drives(2050 * MS, 20.0, [40.0; 2]), true, false);
     assert!(d.level <= HealthLevel::Warn && !d.stop_tracking, "{d:?}");
     let d = feed(&mut h, 2100 * MS, 300, 22.8, true);
     assert_eq!(d.level, HealthLevel::Ok, "recovered from the blip");
+    // A reading below the stop level (19 V, 3.17 V/cell) stops tracking in its own period.
+    let mut sag = Health::new(limits());
+    feed(&mut sag, 0, 2000, 22.8, true);
+    let d = sag.step(2050 * MS, &drives(2050 * MS, 19.0, [40.0; 2]), true, false);
+    assert!(d.stop_tracking && d.level == HealthLevel::Limp, "{d:?}");
+    assert!(d.gate.fault.is_none(), "no controlled stop on one reading");
     // Held at 20.1 V (3.35 V/cell): limp once the filtered value crosses 3.4, and the
     // decision comes in the period of the reading that crosses it.
     let mut at = 2500 * MS;
