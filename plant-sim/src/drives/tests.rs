@@ -374,9 +374,9 @@ fn a_dead_motor_reads_zero_while_its_targets_follow_the_command() {
     else {
         panic!("no Iq answer");
     };
-    assert!((setpoint_a - 1.2 / 0.083).abs() < 1e-4 && measured_a == 0.0);
+    assert!((setpoint_a - 1.2 / 0.5).abs() < 1e-4 && measured_a == 0.0);
     let p = left.power();
-    assert!((p.torque_estimate_nm - 1.2).abs() < 1e-6 && p.iq_measured_a > 14.0);
+    assert!((p.torque_estimate_nm - 1.2).abs() < 1e-6 && (p.iq_measured_a - 2.4).abs() < 1e-6);
 }
 
 #[test]

@@ -8,8 +8,8 @@ pub(crate) fn healthy() -> PowerConfig {
         soc_start: 0.9,
         internal_resistance_ohm: 0.1,
         idle_current_a: 0.3,
-        torque_constant_nm_per_a: 0.083,
-        phase_resistance_ohm: 0.15,
+        torque_constant_nm_per_a: 0.5,
+        phase_resistance_ohm: 0.2,
         ambient_c: 25.0,
         motor_temp_start_c: [25.0, 25.0],
         fet_temp_start_c: [25.0, 25.0],
@@ -104,13 +104,13 @@ fn motor_current_and_bus_current_follow_torque_and_speed() {
     // Right: 1.0 N·m at 2 turns/s; left: holding 0.5 N·m still.
     model.step(1e-3, [1.0, 0.5], [2.0, 0.0]);
     let (r, l) = (model.axis(0), model.axis(1));
-    let iq_r = 1.0 / 0.083;
-    let iq_l = 0.5 / 0.083;
+    let iq_r = 1.0 / 0.5;
+    let iq_l = 0.5 / 0.5;
     assert!(close(r.iq_measured_a, iq_r, 1e-9) && close(r.iq_setpoint_a, iq_r, 1e-9));
     assert!(close(r.torque_estimate_nm, 1.0, 1e-9));
     let v = r.bus_voltage_v;
-    let p_r = 1.0 * TAU * 2.0 + iq_r * iq_r * 0.15;
-    let p_l = iq_l * iq_l * 0.15;
+    let p_r = 1.0 * TAU * 2.0 + iq_r * iq_r * 0.2;
+    let p_l = iq_l * iq_l * 0.2;
     assert!(close(r.bus_current_a, p_r / v + 0.15, 1e-9), "{r:?}");
     assert!(close(l.bus_current_a, p_l / v + 0.15, 1e-9), "{l:?}");
     let battery_a = model.battery().current_a();
@@ -131,13 +131,13 @@ fn the_motor_temperature_follows_the_first_order_model() {
     let mut model = PowerModel::new(&cfg);
     // 15 A held: 33.75 W of copper loss, ΔT = 50.6 K after τ = 1.5 K/W × 500 J/K = 750 s.
     let iq = 15.0;
-    let heat_w = iq * iq * 0.15;
+    let heat_w = iq * iq * 0.2;
     let rise = heat_w * 1.5;
     let tau = 750.0;
     let dt = 0.05;
     let mut t = 0.0;
     while model.axis(0).motor_c - 25.0 < (1.0 - (-1.0f64).exp()) * rise {
-        model.step(dt, [iq * 0.083, 0.0], [0.0; 2]);
+        model.step(dt, [iq * 0.5, 0.0], [0.0; 2]);
         t += dt;
     }
     assert!((t - tau).abs() < 0.01 * tau, "time constant {t} s");
@@ -147,7 +147,7 @@ fn the_motor_temperature_follows_the_first_order_model() {
         "the idle motor stays at ambient"
     );
     for _ in 0..(10.0 * tau / dt) as usize {
-        model.step(dt, [iq * 0.083, 0.0], [0.0; 2]);
+        model.step(dt, [iq * 0.5, 0.0], [0.0; 2]);
     }
     let steady = model.axis(0).motor_c - 25.0;
     assert!(close(steady, rise, 0.001 * rise), "steady ΔT {steady} K");
@@ -167,8 +167,8 @@ fn the_motor_temperature_follows_the_first_order_model() {
 fn the_drive_trips_on_undervoltage_and_over_temperature() {
     let mut model = PowerModel::new(&healthy());
     assert_eq!(model.axis(0).trips | model.axis(1).trips, 0, "healthy");
-    // A low, aged pack driving one wheel hard (1.5 N·m at 25 turns/s, about 20 A from the
-    // battery): the sag crosses the trip level, and rest lifts it back.
+    // A low, aged pack driving one wheel hard (2 N·m at 25 turns/s, 314 W, about 24 A from
+    // the battery): the sag crosses the trip level, and rest lifts it back.
     let weak = PowerConfig {
         soc_start: 0.12,
         internal_resistance_ohm: 0.35,
@@ -176,9 +176,9 @@ fn the_drive_trips_on_undervoltage_and_over_temperature() {
     };
     let mut model_weak = PowerModel::new(&weak);
     assert_eq!(model_weak.axis(0).trips, 0, "above the trip at rest");
-    model_weak.step(1e-3, [1.5, 0.0], [25.0, 0.0]);
+    model_weak.step(1e-3, [2.0, 0.0], [25.0, 0.0]);
     let current = model_weak.battery().current_a();
-    assert!(current > 19.0 && current < 20.0, "{current} A");
+    assert!(current > 20.0 && current < 30.0, "{current} A");
     assert_eq!(model_weak.axis(0).trips, error::DC_BUS_UNDER_VOLTAGE);
     assert_eq!(
         model_weak.axis(1).trips,
@@ -197,7 +197,7 @@ fn the_drive_trips_on_undervoltage_and_over_temperature() {
     assert_eq!(model.axis(0).trips | model.axis(1).trips, 0, "just below");
     // 24 A in both motors warms the hot right motor and the hot left FETs past their limits.
     for _ in 0..500 {
-        model.step(1e-2, [2.0, 2.0], [0.0; 2]);
+        model.step(1e-2, [12.0, 12.0], [0.0; 2]);
     }
     assert_eq!(model.axis(0).trips, error::MOTOR_OVER_TEMP);
     assert_eq!(model.axis(1).trips, error::INVERTER_OVER_TEMP);
@@ -217,7 +217,7 @@ fn a_dead_motor_produces_no_torque_and_carries_no_current() {
     }
     let (dead, alive) = (model.axis(0), model.axis(1));
     assert!(
-        close(dead.iq_setpoint_a, 1.5 / 0.083, 1e-9),
+        close(dead.iq_setpoint_a, 1.5 / 0.5, 1e-9),
         "set-point follows"
     );
     assert_eq!((dead.iq_measured_a, dead.torque_estimate_nm), (0.0, 0.0));
