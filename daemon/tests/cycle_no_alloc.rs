@@ -8,6 +8,8 @@
 //! through iceoryx2, whose sample loans allocate (which is why the loop's own samples go
 //! through rings), and SocketCAN needs a kernel with CAN.
 
+mod support;
+
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Duration;
 
@@ -116,32 +118,6 @@ impl CanBus for MemoryBus {
     }
 }
 
-/// A healthy drive's four telemetry messages.
-fn healthy_telemetry(node: NodeId) -> [Message; 4] {
-    [
-        Message::BusVoltageCurrent {
-            node,
-            voltage_v: 24.0,
-            current_a: 1.5,
-        },
-        Message::Temperature {
-            node,
-            fet_c: 35.0,
-            motor_c: 40.0,
-        },
-        Message::Iq {
-            node,
-            setpoint_a: 2.0,
-            measured_a: 2.1,
-        },
-        Message::Torques {
-            node,
-            target_nm: 0.2,
-            estimate_nm: 0.19,
-        },
-    ]
-}
-
 /// The robot's frames for one period: encoders, IMU (pitch unless silenced), heartbeats.
 fn robot_period(bus: &mut MemoryBus, k: u64, axis: &mut [AxisState; 2], pitch: bool) {
     let map = drivers::NodeMap::default();
@@ -166,7 +142,7 @@ fn robot_period(bus: &mut MemoryBus, k: u64, axis: &mut [AxisState; 2], pitch: b
         });
         // Telemetry as a drive set to send it every 25 ms does.
         if k.is_multiple_of(25) {
-            for m in healthy_telemetry(node) {
+            for m in support::healthy_telemetry(node) {
                 bus.push(m);
             }
         }

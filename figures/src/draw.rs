@@ -84,6 +84,35 @@ pub(crate) fn rasterise(
     Ok(rgb)
 }
 
+/// Renders each `(file, figure)` of `jobs` on its own thread (figures are independent and
+/// dominated by rasterising and PNG encoding) and writes it into `dir`; the paths in the
+/// order of `jobs`.
+pub(crate) fn write_in_parallel<F: Copy + Send + Sync>(
+    dir: &Path,
+    jobs: &[(&'static str, F)],
+    render: impl Fn(F, &'static str) -> Result<Vec<u8>, FiguresError> + Sync,
+) -> Result<Vec<PathBuf>, FiguresError> {
+    let render = &render;
+    let results: Vec<Result<PathBuf, FiguresError>> = std::thread::scope(|scope| {
+        let handles: Vec<_> = jobs
+            .iter()
+            .map(|&(file, figure)| {
+                let handle = scope.spawn(move || write_png(&dir.join(file), render(figure, file)?));
+                (file, handle)
+            })
+            .collect();
+        handles
+            .into_iter()
+            .map(|(file, handle)| {
+                handle
+                    .join()
+                    .unwrap_or(Err(FiguresError::Panicked { file }))
+            })
+            .collect()
+    });
+    results.into_iter().collect()
+}
+
 /// Writes PNG bytes to `path`.
 pub(crate) fn write_png(path: &Path, png: Vec<u8>) -> Result<PathBuf, FiguresError> {
     std::fs::write(path, png).map_err(|source| FiguresError::Io {

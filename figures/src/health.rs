@@ -7,8 +7,8 @@ use std::path::{Path, PathBuf};
 use plotters::prelude::*;
 
 use crate::draw::{
-    decimate, draw_banded_time_panels, encode_png, ensure_font, rasterise, time_range, write_png,
-    Band, Panel, Series, FOURTH, REFERENCE, ROBOT, THIRD,
+    decimate, draw_banded_time_panels, encode_png, ensure_font, rasterise, time_range,
+    write_in_parallel, Band, Panel, Series, FOURTH, REFERENCE, ROBOT, THIRD,
 };
 use crate::{FiguresError, HealthRow};
 
@@ -39,27 +39,8 @@ pub fn write_health_figures(
     }
     ensure_font()?;
     let jobs = [Figure::Battery, Figure::Thermal, Figure::Torque];
-    // Independent figures, dominated by rasterising and encoding: rendered in parallel.
-    let results: Vec<Result<PathBuf, FiguresError>> = std::thread::scope(|scope| {
-        let handles: Vec<_> = jobs
-            .iter()
-            .zip(HEALTH_FIGURES)
-            .map(|(&figure, file)| {
-                let handle = scope
-                    .spawn(move || write_png(&dir.join(file), render(figure, file, rows, title)?));
-                (file, handle)
-            })
-            .collect();
-        handles
-            .into_iter()
-            .map(|(file, handle)| {
-                handle
-                    .join()
-                    .unwrap_or(Err(FiguresError::Panicked { file }))
-            })
-            .collect()
-    });
-    results.into_iter().collect()
+    let jobs: Vec<(&'static str, Figure)> = HEALTH_FIGURES.iter().copied().zip(jobs).collect();
+    write_in_parallel(dir, &jobs, |figure, file| render(figure, file, rows, title))
 }
 
 #[derive(Debug, Clone, Copy)]

@@ -6,7 +6,7 @@ use plotters::prelude::*;
 
 use crate::draw::{
     decimate, draw_path, draw_time_panels, encode_png, ensure_font, path_points, rasterise,
-    time_range, write_png, Panel, Series, FOURTH, REFERENCE, ROBOT, THIRD,
+    time_range, write_in_parallel, Panel, Series, FOURTH, REFERENCE, ROBOT, THIRD,
 };
 use crate::{FiguresError, TraceRow};
 
@@ -33,27 +33,7 @@ pub fn write_figures(
         ("torques.png", Figure::Torques),
     ];
 
-    // Each figure is independent and dominated by rasterising and PNG encoding, so they are
-    // rendered in parallel.
-    let results: Vec<Result<PathBuf, FiguresError>> = std::thread::scope(|scope| {
-        let handles: Vec<_> = jobs
-            .iter()
-            .map(|&(file, figure)| {
-                let handle = scope
-                    .spawn(move || write_png(&dir.join(file), render(figure, file, rows, title)?));
-                (file, handle)
-            })
-            .collect();
-        handles
-            .into_iter()
-            .map(|(file, handle)| {
-                handle
-                    .join()
-                    .unwrap_or(Err(FiguresError::Panicked { file }))
-            })
-            .collect()
-    });
-    results.into_iter().collect()
+    write_in_parallel(dir, &jobs, |figure, file| render(figure, file, rows, title))
 }
 
 #[derive(Debug, Clone, Copy)]

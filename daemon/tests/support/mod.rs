@@ -45,13 +45,13 @@ pub fn healthy_telemetry(node: NodeId) -> [Message; 4] {
         },
         Message::Iq {
             node,
-            setpoint_a: 0.0,
-            measured_a: 0.0,
+            setpoint_a: 2.0,
+            measured_a: 2.1,
         },
         Message::Torques {
             node,
-            target_nm: 0.0,
-            estimate_nm: 0.0,
+            target_nm: 0.2,
+            estimate_nm: 0.19,
         },
     ]
 }
