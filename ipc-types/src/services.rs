@@ -27,14 +27,16 @@ pub const DEFAULT_PREFIX: &str = "balanced";
 /// monitors, with room to spare.
 pub const MAX_SUBSCRIBERS: usize = 16;
 pub const MAX_NODES: usize = 24;
-/// Samples a slow subscriber can hold before it loses the oldest.
-pub const SUBSCRIBER_BUFFER: usize = 64;
+/// Samples a slow subscriber can hold before it loses the oldest: at 1 kHz, 256 ms of state
+/// samples, for a logger that a loaded 2-core machine stalls (64 ms were not always enough with
+/// four daemons, simulators and loggers at once).
+pub const SUBSCRIBER_BUFFER: usize = 256;
 /// Frames a subscriber can hold before it loses the oldest: at 1 kHz and about 6 frames a
-/// period (4 sensor frames and 2 heartbeats in, 2 torque frames out, more while arming), 1024
-/// frames are some 170 ms, more than twice the longest sleep `balanced-log --poll-ms` allows
-/// (20 ms) plus the logger's once-a-second service retry; the state service's 64 samples are
-/// 64 ms.
-pub const FRAME_SUBSCRIBER_BUFFER: usize = 1024;
+/// period (4 sensor frames and 2 heartbeats in, 2 torque frames out, the drives' telemetry,
+/// more while arming), 4096 frames are some 600 ms, more than the state service's 256 ms and
+/// far more than the longest sleep `balanced-log --poll-ms` allows (20 ms) plus the logger's
+/// once-a-second service retry.
+pub const FRAME_SUBSCRIBER_BUFFER: usize = 4096;
 /// Events a late subscriber still receives.
 pub const EVENT_HISTORY: usize = 16;
 

@@ -40,8 +40,8 @@ pub struct RecordOptions {
     pub csv: Option<PathBuf>,
     pub live: Option<SocketAddr>,
     pub duration: Option<Duration>,
-    /// Sleep between two drains of the subscribers. The subscriber buffers hold 64 samples, so
-    /// at 1 kHz this must stay well below 64 ms.
+    /// Sleep between two drains of the subscribers. The subscriber buffers hold 256 samples, so
+    /// at 1 kHz this must stay well below 256 ms.
     pub poll: Duration,
 }
 
