@@ -34,8 +34,8 @@ const CIRCLE: &str =
 const LINE: &str = "kind = \"line\"\nv = 0.2\nomega = 0.0\nstart = [0.28, 0.52, 0.0]";
 
 fn run_case(case: &str, reference_lines: &str, reference: Reference) {
-    // The emulated CPU stalls for longer than real machines: the staleness limit at its bound
-    // (docs/daemon.md, Bounds).
+    // The emulated CPU stalls for longer than real machines: the staleness, heartbeat and
+    // telemetry limits at their bounds (docs/daemon.md, Bounds).
     let System {
         name,
         mut sim,
@@ -50,6 +50,14 @@ fn run_case(case: &str, reference_lines: &str, reference: Reference) {
             (
                 "sensor_stale_min_ms = 50.0",
                 "sensor_stale_min_ms = 100.0".into(),
+            ),
+            (
+                "heartbeat_timeout_ms = 300.0",
+                "heartbeat_timeout_ms = 500.0".into(),
+            ),
+            (
+                "telemetry_period_ms = 50.0",
+                "telemetry_period_ms = 200.0".into(),
             ),
         ],
         &[(
