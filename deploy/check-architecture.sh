@@ -32,6 +32,8 @@ forbid figures sim plant-sim control monitor
 forbid records sim plant-sim control figures monitor
 # The replay runs the daemon's loop on a recording, not the simulator.
 forbid replay sim plant-sim demo rand_chacha rand_distr
+# Identification fits recordings; the simulator only makes its test data (a dev-dependency).
+forbid identify sim plant-sim daemon rand_chacha rand_distr
 
 python3 deploy/check-workspace.py || fail=1
 

@@ -1,6 +1,8 @@
 //! The nonlinear model (1)–(5) of the self-balancing robot, with the paper's misprints corrected
 //! (docs/control.md, "Model (1)–(5)"). θ > 0 is a forward lean; a positive wheel torque drives the robot forward.
 
+use serde::{Deserialize, Serialize};
+
 use crate::params::RobotParams;
 
 /// Pitch and yaw torques u = [Cθ, Cδ] of (1), per wheel (τ_right = Cθ + Cδ, τ_left = Cθ − Cδ).
@@ -102,6 +104,60 @@ impl PlantState {
     }
 }
 
+/// What stands between the torque a wheel is commanded and the torque it puts on the wheel: each
+/// drive's torque scale (a motor constant off by a factor, a gear) and viscous friction in the
+/// wheel's bearing and gear, on its rate relative to the body. A property of the plant the
+/// controller's model leaves out; `identify` estimates it (docs/identification.md).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Drivetrain {
+    /// Produced over commanded torque, right and left wheel.
+    pub torque_scale: [f64; 2],
+    /// b: friction torque per rad/s of the wheel relative to the body, N·m·s/rad.
+    pub viscous_nm_s_per_rad: f64,
+}
+
+impl Drivetrain {
+    /// Every commanded torque reaches its wheel, nothing is lost.
+    pub const IDEAL: Drivetrain = Drivetrain {
+        torque_scale: [1.0, 1.0],
+        viscous_nm_s_per_rad: 0.0,
+    };
+
+    pub fn is_ideal(&self) -> bool {
+        *self == Self::IDEAL
+    }
+
+    /// τ_i = k_i·τ_cmd,i − b·ψ̇_i: the torques on the wheels (right, left) for the commanded
+    /// ones and the wheels' rates relative to the body ψ̇ ([`Model::relative_wheel_rates`]).
+    pub fn wheel_torques(&self, commanded: [f64; 2], relative_rates: [f64; 2]) -> [f64; 2] {
+        [0, 1].map(|i| {
+            self.torque_scale[i] * commanded[i] - self.viscous_nm_s_per_rad * relative_rates[i]
+        })
+    }
+}
+
+impl Default for Drivetrain {
+    fn default() -> Self {
+        Self::IDEAL
+    }
+}
+
+impl Torques {
+    /// The per-wheel torques (right, left): τ_right = Cθ + Cδ, τ_left = Cθ − Cδ.
+    pub fn per_wheel(self) -> [f64; 2] {
+        [self.c_theta + self.c_delta, self.c_theta - self.c_delta]
+    }
+
+    /// The inverse of [`Torques::per_wheel`].
+    pub fn from_wheels([right, left]: [f64; 2]) -> Self {
+        Self {
+            c_theta: 0.5 * (right + left),
+            c_delta: 0.5 * (right - left),
+        }
+    }
+}
+
 /// The robot model with its derived constants.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Model {
@@ -114,6 +170,8 @@ pub struct Model {
     g32: f64,
     /// +1 for the corrected g21; −1 reproduces the paper's printed sign (tests only).
     g21_sign: f64,
+    /// Ideal in the controller's model; a simulated plant may lose torque on the way.
+    drivetrain: Drivetrain,
 }
 
 impl Model {
@@ -129,7 +187,32 @@ impl Model {
             i_body,
             g32,
             g21_sign: 1.0,
+            drivetrain: Drivetrain::IDEAL,
         }
+    }
+
+    /// The plant with `drivetrain` between the torques it is given and its wheels.
+    pub fn with_drivetrain(mut self, drivetrain: Drivetrain) -> Self {
+        self.drivetrain = drivetrain;
+        self
+    }
+
+    pub fn drivetrain(&self) -> Drivetrain {
+        self.drivetrain
+    }
+
+    /// ψ = (x ± δ·D̄/2)/R − θ: each wheel's angle relative to the body (right, left), rad, what
+    /// its encoder measures (from the pose of the start, where every angle is zero).
+    pub fn relative_wheel_angles(&self, s: &PlantState) -> [f64; 2] {
+        let p = &self.params;
+        [1.0, -1.0].map(|side| (s.x + side * s.delta * p.d_bar / 2.0) / p.r - s.theta)
+    }
+
+    /// ψ̇ = (v ± ω·D̄/2)/R − θ̇: each wheel's rate relative to the body (right, left), rad/s, what
+    /// its encoder measures.
+    pub fn relative_wheel_rates(&self, s: &PlantState) -> [f64; 2] {
+        let p = &self.params;
+        [1.0, -1.0].map(|side| (s.v + side * s.omega * p.d_bar / 2.0) / p.r - s.theta_dot)
     }
 
     /// The model with the sign of g21 as the paper prints it: physically wrong, kept to show
@@ -183,6 +266,16 @@ impl Model {
 
     /// Time derivative of the full state under torques `u` and disturbance `d` ((1) and (5)).
     pub fn derivative(&self, s: &PlantState, u: Torques, d: [f64; 3]) -> [f64; 8] {
+        // The ideal drivetrain is skipped, not applied as ×1 − 0: the controller's runs stay
+        // bit for bit what they were.
+        let u = if self.drivetrain.is_ideal() {
+            u
+        } else {
+            let produced = self
+                .drivetrain
+                .wheel_torques(u.per_wheel(), self.relative_wheel_rates(s));
+            Torques::from_wheels(produced)
+        };
         let [v_dot, theta_ddot, omega_dot] =
             self.dynamics(s.theta, s.theta_dot).accelerations(u, d);
         let (sd, cd) = s.delta.sin_cos();

@@ -2,6 +2,7 @@
 
 use thiserror::Error;
 
+use crate::excitation::Excitation;
 use crate::kinematics::{Pose, RefSample};
 
 /// Why a point of a velocity table was refused.
@@ -107,6 +108,8 @@ pub enum Profile {
     Constant { v: f64, omega: f64 },
     /// A time-stamped table.
     Table(VelocityTable),
+    /// The sweeps of an identification run.
+    Excitation(Excitation),
 }
 
 /// Coming to rest: (v, ω) fall linearly from (v0, ω0) at `t0` to zero at `t1`, together, so
@@ -181,6 +184,7 @@ impl Reference {
         match &self.profile {
             Profile::Constant { v, omega } => (*v, *omega, 0.0, 0.0),
             Profile::Table(table) => table.at(t, &mut self.cursor),
+            Profile::Excitation(e) => e.at(t),
         }
     }
 

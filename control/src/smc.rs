@@ -113,8 +113,7 @@ impl WheelTorques {
 
     /// [`WheelTorques::split`] with a limit per wheel (right, left): a derated wheel's.
     pub fn split_within(c_theta: f64, c_delta: f64, limits: [f64; 2]) -> Self {
-        let right = c_theta + c_delta;
-        let left = c_theta - c_delta;
+        let [right, left] = crate::model::Torques { c_theta, c_delta }.per_wheel();
         let (r, l) = (
             right.clamp(-limits[0], limits[0]),
             left.clamp(-limits[1], limits[1]),
@@ -128,9 +127,6 @@ impl WheelTorques {
 
     /// The torques the wheels actually apply, as (Cθ, Cδ).
     pub fn applied(&self) -> crate::model::Torques {
-        crate::model::Torques {
-            c_theta: 0.5 * (self.right + self.left),
-            c_delta: 0.5 * (self.right - self.left),
-        }
+        crate::model::Torques::from_wheels([self.right, self.left])
     }
 }

@@ -8,12 +8,13 @@ use std::path::{Path, PathBuf};
 
 use control::gaincheck::{self, GainReport};
 use control::{ControlConfig, Model, Profile};
-use drivers::{NodeMap, WheelDrive};
+use drivers::{ImuMounting, NodeMap, WheelDrive};
 use settings::{ConfigError, ConfigFile, DaemonSections, Sources};
 use thiserror::Error;
 
 pub mod bounds;
 mod checks;
+mod commission;
 mod health;
 
 pub use settings::daemon::{
@@ -21,7 +22,7 @@ pub use settings::daemon::{
     ReferenceKind, RtConfig, SafetyConfig, StallConfig, TemperatureConfig,
 };
 
-use checks::{node_map, profile, validate_fields, wheel, within};
+use checks::{imu_mounting, node_map, profile, validate_fields, wheel, within};
 
 /// A loaded configuration that passed every check.
 #[derive(Debug, Clone)]
@@ -35,6 +36,8 @@ pub struct DaemonConfig {
     pub nodes: NodeMap,
     /// Right and left wheel: direction and gear.
     pub wheels: [WheelDrive; 2],
+    /// The IMU's axes against the model's.
+    pub imu: ImuMounting,
     /// What the robot tracks once armed (the profile file already read and parsed).
     pub profile: Profile,
     /// The gain check's report (stable: `load` refuses anything else).
@@ -99,6 +102,9 @@ impl DaemonConfig {
         let file = document.daemon()?;
         within("rate_hz", control.rate_hz, bounds::RATE_HZ, "Hz")?;
         validate_fields(&file, &control)?;
+        if let Some(c) = &file.commission {
+            commission::validate(c, &control)?;
+        }
         let nodes = node_map(&file.drives)?;
         let wheels = [
             wheel(
@@ -112,6 +118,7 @@ impl DaemonConfig {
                 &file.drives,
             )?,
         ];
+        let imu = imu_mounting(&file.imu)?;
         let profile = profile(path, &file.reference, read)?;
         let gain_report =
             gaincheck::check(&Model::new(control.robot), &control.gains, control.period());
@@ -138,6 +145,7 @@ impl DaemonConfig {
             path: path.to_path_buf(),
             nodes,
             wheels,
+            imu,
             profile,
             gain_report,
             bus_load,

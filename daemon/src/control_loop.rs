@@ -8,8 +8,8 @@
 
 use control::{Controller, Measurement, Pose, Reference};
 use drivers::{
-    frame_sample, AxisState, BusState, CanBus, ControlMode, InputMode, Message, NodeMap, SendError,
-    Wheel, WheelDrive,
+    frame_sample, AxisState, BusState, CanBus, ControlMode, ImuMounting, InputMode, Message,
+    NodeMap, SendError, Wheel, WheelDrive,
 };
 use ipc_types::{
     Cause, EventSample, FrameDirection, HealthSample, Mode, ObserverSample, StateSample,
@@ -21,7 +21,7 @@ use crate::loop_stats::LoopStats;
 use crate::odometry::{Odometry, WheelReading};
 use crate::rt::{Clock, Tick};
 use crate::safety::{
-    CommandFrame, Decision, DriveStatus, ForeignFrame, ForeignHeard, Observation, Safety,
+    arm_messages, Decision, DriveStatus, ForeignFrame, ForeignHeard, Observation, Safety,
     Thresholds,
 };
 
@@ -51,8 +51,9 @@ pub struct LoopSetup {
     pub period_ns: u64,
     pub thresholds: Thresholds,
     pub nodes: NodeMap,
-    /// Right and left wheel drive conversions.
+    /// Right and left wheel drive conversions, and the IMU's.
     pub wheels: [WheelDrive; 2],
+    pub imu: ImuMounting,
     pub controller: Controller,
     /// The reference as it starts when the robot is armed (in the odometry frame, which
     /// restarts at the origin on arming).
@@ -125,24 +126,6 @@ pub struct ControlLoop<B: CanBus> {
 /// otherwise leave an axis in closed loop that ignores the torque set-points.
 pub const MODE_REFRESH_NS: u64 = 100_000_000;
 
-/// A command to one of our drives (decoding keeps only our nodes' frames) is another
-/// controller's: the bus never hands an endpoint the frames it sent itself.
-fn foreign_frame(m: &Message, can_id: u16) -> Option<ForeignFrame> {
-    let kind = match m {
-        Message::Estop { .. } => CommandFrame::Estop,
-        Message::SetAxisState { .. } => CommandFrame::SetAxisState,
-        Message::SetControllerMode { .. } => CommandFrame::SetControllerMode,
-        Message::SetInputTorque { .. } => CommandFrame::SetInputTorque,
-        Message::ClearErrors { .. } => CommandFrame::ClearErrors,
-        _ => return None,
-    };
-    Some(ForeignFrame {
-        kind,
-        can_id,
-        node: m.node()?.get(),
-    })
-}
-
 /// Whether `m` is a sensor reading the loop uses (the IMU's pitch and yaw frames, a wheel
 /// encoder of ours): its arrival starts the sensor-to-actuation time.
 pub fn is_sensor_reading(m: &Message, nodes: &NodeMap) -> bool {
@@ -153,7 +136,8 @@ pub fn is_sensor_reading(m: &Message, nodes: &NodeMap) -> bool {
     }
 }
 
-fn wheel_index(w: Wheel) -> usize {
+/// Right 0, left 1: the order of every per-wheel array.
+pub(crate) fn wheel_index(w: Wheel) -> usize {
     match w {
         Wheel::Right => 0,
         Wheel::Left => 1,
@@ -233,7 +217,7 @@ impl<B: CanBus> ControlLoop<B> {
                     continue;
                 }
             };
-            if let Some(f) = foreign_frame(&message, frame.id().raw() as u16) {
+            if let Some(f) = ForeignFrame::of(&message, frame.id().raw() as u16) {
                 foreign = Some(f);
                 continue;
             }
@@ -251,12 +235,12 @@ impl<B: CanBus> ControlLoop<B> {
                     pitch_rad,
                     pitch_rate_rad_s,
                 } => {
-                    s.theta = pitch_rad as f64;
-                    s.theta_dot = pitch_rate_rad_s as f64;
+                    s.theta = self.setup.imu.pitch(pitch_rad);
+                    s.theta_dot = self.setup.imu.pitch(pitch_rate_rad_s);
                     s.last_ns[0] = Some(now);
                 }
                 Message::ImuYaw { yaw_rate_rad_s, .. } => {
-                    s.yaw_rate = yaw_rate_rad_s as f64;
+                    s.yaw_rate = self.setup.imu.yaw(yaw_rate_rad_s);
                     s.last_ns[1] = Some(now);
                 }
                 Message::EncoderEstimates {
@@ -365,35 +349,9 @@ impl<B: CanBus> ControlLoop<B> {
                 );
             }
             if d.drives.arm {
-                send(
-                    self,
-                    Message::ClearErrors {
-                        node,
-                        identify: false,
-                    },
-                );
-                send(
-                    self,
-                    Message::SetControllerMode {
-                        node,
-                        control_mode: ControlMode::TorqueControl,
-                        input_mode: InputMode::Passthrough,
-                    },
-                );
-                send(
-                    self,
-                    Message::SetInputTorque {
-                        node,
-                        torque_nm: 0.0,
-                    },
-                );
-                send(
-                    self,
-                    Message::SetAxisState {
-                        node,
-                        state: AxisState::ClosedLoopControl,
-                    },
-                );
+                for m in arm_messages(node) {
+                    send(self, m);
+                }
             }
         }
     }

@@ -4,6 +4,7 @@
 //! binary wires them to a bus, a clock and a thread.
 
 pub mod command_server;
+pub mod commission;
 pub mod config;
 pub mod config_topic;
 pub mod control_loop;

@@ -31,6 +31,19 @@ enum Command {
         /// The configuration file (e.g. deploy/config/paper.toml).
         file: PathBuf,
     },
+    /// Check a robot on its stand, wheels free, before its first balance.
+    ///
+    /// Drives, IMU, wheel directions (turned by hand when asked), torque pulses; one table
+    /// (docs/daemon.md, "Commissioning"). Exit 0 when every check passed, 1 when one failed,
+    /// 2 when the configuration or the bus is refused, 130 when interrupted.
+    Commission {
+        /// The configuration file, with a [commission] section.
+        #[arg(long)]
+        config: PathBuf,
+        /// The bus, overriding the configuration's bus.default: can:IFACE or shm:NAME.
+        #[arg(long, value_parser = parse_bus)]
+        bus: Option<BusSpec>,
+    },
     /// Replay a recording through the control loop: `balanced-replay`, installed beside
     /// `balanced` (see `balanced-replay --help`).
     #[command(disable_help_flag = true)]
@@ -38,23 +51,50 @@ enum Command {
         #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
         args: Vec<std::ffi::OsString>,
     },
+    /// Identify the robot's parameters from a recording: `balanced-identify`, installed beside
+    /// `balanced` (see `balanced-identify --help`).
+    #[command(disable_help_flag = true)]
+    Identify {
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
+        args: Vec<std::ffi::OsString>,
+    },
 }
 
-/// `balanced replay ARGS`: runs `balanced-replay ARGS` from the folder of this executable, or
-/// from PATH. The replay lives in its own program so that the daemon links no MCAP reader.
-fn replay(args: Vec<std::ffi::OsString>) -> ExitCode {
+/// `balanced SUB ARGS`: runs `PROGRAM ARGS` from the folder of this executable, or from PATH.
+/// Replay and identification live in programs of their own so that the daemon links no MCAP
+/// reader.
+fn exec_beside(sub: &str, program: &str, args: Vec<std::ffi::OsString>) -> ExitCode {
     use std::os::unix::process::CommandExt;
     let beside = std::env::current_exe()
         .ok()
-        .and_then(|exe| exe.parent().map(|dir| dir.join("balanced-replay")))
+        .and_then(|exe| exe.parent().map(|dir| dir.join(program)))
         .filter(|p| p.is_file());
-    let program = beside.unwrap_or_else(|| PathBuf::from("balanced-replay"));
-    let e = std::process::Command::new(&program).args(args).exec();
+    let path = beside.unwrap_or_else(|| PathBuf::from(program));
+    let e = std::process::Command::new(&path).args(args).exec();
     eprintln!(
-        "error: balanced replay runs {}: {e} (install balanced-replay beside balanced)",
-        program.display()
+        "error: balanced {sub} runs {}: {e} (install {program} beside balanced)",
+        path.display()
     );
     ExitCode::from(EXIT_BAD_CONFIG)
+}
+
+fn commission(config: &Path, bus: Option<BusSpec>) -> ExitCode {
+    init_logging();
+    let cfg = match DaemonConfig::load(config) {
+        Ok(cfg) => cfg,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(EXIT_BAD_CONFIG);
+        }
+    };
+    match daemon::commission::run(&cfg, bus, &mut std::io::stdout()) {
+        Ok(outcome) => ExitCode::from(outcome.exit_code()),
+        Err(e) => {
+            let code = e.exit_code();
+            eprintln!("error: {:#}", anyhow::Error::new(e));
+            ExitCode::from(code)
+        }
+    }
 }
 
 /// Exit code for a configuration that must not be run.
@@ -155,6 +195,8 @@ fn main() -> ExitCode {
     match Cli::parse().command {
         Command::CheckConfig { file } => check_config(&file),
         Command::Run { config, bus } => run(&config, bus),
-        Command::Replay { args } => replay(args),
+        Command::Commission { config, bus } => commission(&config, bus),
+        Command::Replay { args } => exec_beside("replay", "balanced-replay", args),
+        Command::Identify { args } => exec_beside("identify", "balanced-identify", args),
     }
 }

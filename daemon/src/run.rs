@@ -94,6 +94,7 @@ pub fn loop_setup(cfg: &DaemonConfig) -> LoopSetup {
         },
         nodes: cfg.nodes,
         wheels: cfg.wheels,
+        imu: cfg.imu,
         controller: Controller::from_config(control),
         reference: Reference::new(cfg.profile.clone(), start),
         wheel_radius: control.robot.r,

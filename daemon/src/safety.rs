@@ -18,7 +18,9 @@ use ipc_types::{Cause, Mode, Text};
 
 use crate::health::HealthGate;
 
-pub use inputs::{foreign_refusal, CommandFrame, DriveStatus, ForeignFrame, ForeignHeard, Sensor};
+pub use inputs::{
+    arm_messages, foreign_refusal, CommandFrame, DriveStatus, ForeignFrame, ForeignHeard, Sensor,
+};
 
 /// Heartbeats received less than this after a Clear_Errors are not taken as the drive's answer
 /// to it: the drive may have sent them before it handled the clear (on a real bus a frame waits

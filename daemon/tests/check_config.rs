@@ -198,10 +198,61 @@ fn daemon_section_errors_exit_2_naming_the_key() {
             "sensor_stale_min_ms = -1.0",
             "safety.sensor_stale_min_ms",
         ),
+        ("imu", "pitch_sign = 1", "pitch_sign = 0", "imu.pitch_sign"),
         ("unknown", "[safety]", "[safety]\nwatchdog = 1", "watchdog"),
         ("section", "[ipc]", "[ipcs]", "ipcs"),
     ] {
         let out = check(&variant(name, from, to));
+        let stderr = text(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{name}: {stderr}");
+        assert!(stderr.contains(key), "{name}: {stderr}");
+    }
+}
+
+#[test]
+fn an_excitation_reference_is_accepted_within_its_bounds_and_refused_past_them() {
+    let kind = ("kind = \"circle\"", "kind = \"excitation\"");
+    let out = check(&variant("excitation", kind.0, kind.1));
+    assert_eq!(out.status.code(), Some(0), "{}", text(&out.stderr));
+    for (name, from, to, key) in [
+        (
+            "exc-speed",
+            "v_amplitude_m_s = 0.3",
+            "v_amplitude_m_s = 0.6",
+            "reference.excitation.v_amplitude_m_s",
+        ),
+        (
+            "exc-yaw",
+            "omega_amplitude_rad_s = 0.8",
+            "omega_amplitude_rad_s = -0.8",
+            "reference.excitation.omega_amplitude_rad_s",
+        ),
+        (
+            "exc-accel",
+            "accel_limit_m_s2 = 1.0",
+            "accel_limit_m_s2 = 9.81",
+            "reference.excitation.accel_limit_m_s2",
+        ),
+        (
+            "exc-band",
+            "f_max_hz = 3.0",
+            "f_max_hz = 0.05",
+            "reference.excitation",
+        ),
+        (
+            "exc-fast",
+            "f_max_hz = 3.0",
+            "f_max_hz = 100.0",
+            "reference.excitation.f_max_hz",
+        ),
+        (
+            "exc-missing",
+            "[reference.excitation]",
+            "[reference.sweeps]",
+            "sweeps",
+        ),
+    ] {
+        let out = check(&variant_all(name, &[kind, (from, to)]));
         let stderr = text(&out.stderr);
         assert_eq!(out.status.code(), Some(2), "{name}: {stderr}");
         assert!(stderr.contains(key), "{name}: {stderr}");

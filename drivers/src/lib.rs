@@ -31,4 +31,4 @@ pub use shm::{ShmBus, ShmBusConfig, ShmOpenError};
 pub use socketcan_bus::{RxFilter, SocketCanBus, SocketCanOpenError};
 pub use spec::{AnyBus, BusNameError, BusSpec, BusSpecError, OpenError};
 
-pub use units::{Direction, WheelDrive};
+pub use units::{Direction, ImuMounting, WheelDrive};

@@ -34,6 +34,34 @@ impl Direction {
     }
 }
 
+/// How the IMU is mounted: the sign of its pitch and of its yaw against the model's (pitch
+/// positive leaning forward, yaw counter-clockwise seen from above).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ImuMounting {
+    /// Forward when the IMU's pitch is the model's.
+    pub pitch: Direction,
+    /// Forward when the IMU's yaw is the model's.
+    pub yaw: Direction,
+}
+
+impl ImuMounting {
+    /// An IMU whose axes agree with the model's.
+    pub const ALIGNED: ImuMounting = ImuMounting {
+        pitch: Direction::Forward,
+        yaw: Direction::Forward,
+    };
+
+    /// A pitch angle or rate as the model counts it.
+    pub fn pitch(&self, reported: f32) -> f64 {
+        f64::from(self.pitch.sign() * reported)
+    }
+
+    /// A yaw angle or rate as the model counts it.
+    pub fn yaw(&self, reported: f32) -> f64 {
+        f64::from(self.yaw.sign() * reported)
+    }
+}
+
 /// Rejected wheel drive parameters.
 #[derive(Debug, Clone, Copy, PartialEq, Error)]
 pub enum WheelDriveError {
@@ -142,6 +170,23 @@ mod tests {
                 w.wheel_rad_s_to_motor_vel(w.motor_vel_to_wheel_rad_s(x)),
                 x
             ));
+        }
+    }
+
+    #[test]
+    fn an_imu_mounted_the_other_way_reports_negated_angles_and_an_aligned_one_exactly() {
+        let flipped = ImuMounting {
+            pitch: Direction::Reversed,
+            yaw: Direction::Forward,
+        };
+        assert_eq!(flipped.pitch(0.1), -f64::from(0.1f32));
+        assert_eq!(flipped.yaw(0.1), f64::from(0.1f32));
+        // Aligned, a reading passes bit for bit (recordings replay unchanged).
+        for x in [0.1f32, -3.5, 0.0, -0.0, 1e-30] {
+            assert_eq!(
+                ImuMounting::ALIGNED.pitch(x).to_bits(),
+                f64::from(x).to_bits()
+            );
         }
     }
 

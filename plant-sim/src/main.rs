@@ -61,12 +61,19 @@ enum Command {
         /// The disturbance acting on the plant.
         #[arg(long, value_enum, default_value = "config")]
         scenario: Scenario,
+        /// Commissioning: the robot never leaves its stand (held at `[plant] stand_pitch_rad`), its
+        /// wheels turn free in the air; standard input takes hand turns, one a line:
+        /// `turn right|left forward|backward`.
+        #[arg(long, conflicts_with = "scenario")]
+        stand: bool,
         /// Fault injection: stop sending these sensor frames (heartbeats continue) from
-        /// --silence-after seconds after the robot leaves its stand. The moment is logged with
-        /// the CLOCK_MONOTONIC time of the last period whose frames were all sent.
+        /// --silence-after seconds after the robot leaves its stand (with --stand: after the
+        /// start). The moment is logged with the CLOCK_MONOTONIC time of the last period whose
+        /// frames were all sent.
         #[arg(long, value_enum, requires = "silence_after")]
         silence: Option<Silence>,
-        /// Seconds after the robot leaves its stand (the drives first armed) at which --silence begins.
+        /// Seconds after the robot leaves its stand (the drives first armed; with --stand, after
+        /// the start) at which --silence begins.
         #[arg(long, requires = "silence", value_parser = non_negative)]
         silence_after: Option<f64>,
     },
@@ -152,7 +159,13 @@ fn parse_bus(text: &str) -> Result<BusSpec, String> {
     BusSpec::parse(text).map_err(|e| e.to_string())
 }
 
-fn run(bus: &BusSpec, config: &Path, scenario: Scenario, faults: Faults) -> ExitCode {
+/// What `run` simulates: the free robot under a scenario, or the stand.
+enum RunMode {
+    Free(Scenario),
+    Stand,
+}
+
+fn run(bus: &BusSpec, config: &Path, mode: RunMode, faults: Faults) -> ExitCode {
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env()
@@ -175,7 +188,16 @@ fn run(bus: &BusSpec, config: &Path, scenario: Scenario, faults: Faults) -> Exit
             return ExitCode::FAILURE;
         }
     }
-    match plant_sim::realtime::run_with_faults(&cfg, bus, scenario, faults, &stop) {
+    let result = match mode {
+        RunMode::Free(scenario) => {
+            plant_sim::realtime::run_with_faults(&cfg, bus, scenario, faults, &stop)
+        }
+        RunMode::Stand => match plant_sim::stand::spawn_stdin_reader() {
+            Ok(hands) => plant_sim::realtime::run_on_stand(&cfg, bus, faults, hands, &stop),
+            Err(e) => Err(anyhow::anyhow!("starting the stdin reader: {e}")),
+        },
+    };
+    match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             tracing::error!("{e:#}");
@@ -273,13 +295,19 @@ fn main() -> ExitCode {
             bus,
             config,
             scenario,
+            stand,
             silence,
             silence_after,
         } => {
             let faults = Faults {
                 silence: silence.zip(silence_after),
             };
-            run(&bus, &config, scenario, faults)
+            let mode = if stand {
+                RunMode::Stand
+            } else {
+                RunMode::Free(scenario)
+            };
+            run(&bus, &config, mode, faults)
         }
         Command::Offline {
             case,

@@ -6,17 +6,19 @@
 //!
 //! Until both axes first reach closed-loop control the robot is held upright at rest (it
 //! stands on its stand); from then on it is free, and time zero of the disturbance is that
-//! moment, as time zero of the daemon's reference is.
+//! moment, as time zero of the daemon's reference is. With `--stand` it never leaves the stand:
+//! the wheels turn in the air (`stand`).
 
 use std::collections::VecDeque;
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::Receiver;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
 use control::{Model, PlantState, Torques};
 use drivers::{
-    AnyBus, AxisState, BusSpec, CanFrame, Direction, Message, NodeMap, OdriveFirmware, Wheel,
-    WheelDrive,
+    AnyBus, AxisState, BusSpec, CanFrame, Direction, Message, NodeId, NodeMap, OdriveFirmware,
+    Wheel, WheelDrive,
 };
 use ipc_types::services::{create_topic, node};
 use ipc_types::{ServiceNames, TruthSample};
@@ -24,12 +26,13 @@ use ipc_types::{ServiceNames, TruthSample};
 use os::clock::monotonic_ns;
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
-use rand_distr::{Distribution, Normal};
 use sim::{Disturbance, MAX_PLANT_STEP_S};
 
 use crate::drives::{self, Axis, Cadence};
+use crate::imu::Imu;
 use crate::power::PowerModel;
 use crate::sim_config::{DisturbanceProfile, SimConfig};
+use crate::stand::{self, HandTurn, Stand};
 
 /// Named scenarios: the disturbance acting on the plant.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -101,7 +104,8 @@ impl Silence {
 /// Faults injected by the simulator.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct Faults {
-    /// These frames are no longer sent from this many seconds after the robot leaves its stand.
+    /// These frames are no longer sent from this many seconds after the robot leaves its stand
+    /// (on the stand, `--stand`: after the start).
     pub silence: Option<(Silence, f64)>,
 }
 
@@ -165,14 +169,23 @@ struct Robot {
 }
 
 impl Robot {
-    fn step(&mut self, h: f64, u: Torques) {
+    /// One period under the wheel torques `tau` (right, left); returns what the drivetrain puts
+    /// on the wheels at the period's start (`tau` itself when it is ideal).
+    fn step(&mut self, h: f64, tau: [f64; 2]) -> [f64; 2] {
+        let drivetrain = self.model.drivetrain();
+        let applied = if drivetrain.is_ideal() {
+            tau
+        } else {
+            drivetrain.wheel_torques(tau, self.model.relative_wheel_rates(&self.state))
+        };
         if !self.released {
-            return;
+            return applied;
         }
         if self.fallen {
             self.t += h;
-            return;
+            return applied;
         }
+        let u = Torques::from_wheels(tau);
         let substeps = ((h / MAX_PLANT_STEP_S).ceil() as usize).max(1);
         let hs = h / substeps as f64;
         let dist = self.disturbance;
@@ -195,15 +208,118 @@ impl Robot {
             self.state.v = 0.0;
             self.state.omega = 0.0;
         }
+        applied
     }
 }
 
-/// A wheel's angle and rate relative to the body, rad and rad/s, as its encoder sees them;
-/// `side` is 1 for the right wheel, −1 for the left.
-fn wheel_motion(p: &PlantState, side: f64, r: f64, d_bar: f64) -> (f64, f64) {
-    let angle = (p.x + side * p.delta * d_bar / 2.0) / r - p.theta;
-    let rate = (p.v + side * p.omega * d_bar / 2.0) / r - p.theta_dot;
-    (angle, rate)
+/// What the drives' torques act on: the free robot, or the stand with its wheels in the air
+/// and the operator's hand turns arriving from standard input.
+enum Plant {
+    Free(Robot),
+    Stand {
+        stand: Stand,
+        hands: Receiver<HandTurn>,
+    },
+}
+
+impl Plant {
+    /// Both axes reached closed-loop control for the first time.
+    fn armed(&mut self) {
+        match self {
+            Plant::Free(robot) => {
+                robot.released = true;
+                tracing::info!("drives armed: the robot leaves its stand");
+            }
+            Plant::Stand { .. } => tracing::info!("drives armed: the wheels turn on the stand"),
+        }
+    }
+
+    /// One period under the wheel torques `tau`; the torques on the wheels.
+    fn step(&mut self, h: f64, tau: [f64; 2]) -> [f64; 2] {
+        match self {
+            Plant::Free(robot) => robot.step(h, tau),
+            Plant::Stand { stand, hands } => {
+                while let Ok(turn) = hands.try_recv() {
+                    tracing::info!(wheel = ?turn.wheel, sense = ?turn.sense, rate_rad_s = turn.rate_rad_s(), hold_s = stand::HAND_HOLD_S, t_sim = stand.t(), "a hand turns the wheel");
+                    stand.hand_turn(turn);
+                }
+                stand.step(h, tau)
+            }
+        }
+    }
+
+    /// The simulator's time, s: since release for the free robot, since the start on the stand.
+    fn t(&self) -> f64 {
+        match self {
+            Plant::Free(robot) => robot.t,
+            Plant::Stand { stand, .. } => stand.t(),
+        }
+    }
+
+    /// The time fault injection counts from, once it counts.
+    fn fault_clock(&self) -> Option<f64> {
+        match self {
+            Plant::Free(robot) => robot.released.then_some(robot.t),
+            Plant::Stand { stand, .. } => Some(stand.t()),
+        }
+    }
+
+    /// The body now.
+    fn body(&self) -> PlantState {
+        match self {
+            Plant::Free(robot) => robot.state,
+            Plant::Stand { stand, .. } => stand.body(),
+        }
+    }
+
+    /// Each wheel's angle and rate relative to the body, right and left.
+    fn wheels(&self) -> [(f64, f64); 2] {
+        match self {
+            Plant::Free(robot) => {
+                let (angles, rates) = (
+                    robot.model.relative_wheel_angles(&robot.state),
+                    robot.model.relative_wheel_rates(&robot.state),
+                );
+                [(angles[0], rates[0]), (angles[1], rates[1])]
+            }
+            Plant::Stand { stand, .. } => stand.wheels().map(|w| (w.angle, w.rate)),
+        }
+    }
+
+    /// The disturbance acting now.
+    fn disturbance(&self) -> [f64; 3] {
+        match self {
+            Plant::Free(robot) if robot.released => robot.disturbance.at(robot.t),
+            _ => [0.0; 3],
+        }
+    }
+
+    fn fallen(&self) -> bool {
+        matches!(self, Plant::Free(robot) if robot.fallen)
+    }
+}
+
+/// The Get_Encoder_Estimates frame of axis `node` for its wheel's angle and rate (rad, rad/s,
+/// positive forward), through the simulator's own direction and gear; positions quantised to
+/// `counts_per_turn` (0: exact).
+pub fn encoder_estimates(
+    drive: &WheelDrive,
+    node: NodeId,
+    (angle, rate): (f64, f64),
+    counts_per_turn: u32,
+) -> Message {
+    let turns = drive.wheel_rad_to_motor_turns(angle as f32);
+    let pos_turns = if counts_per_turn == 0 {
+        turns
+    } else {
+        let c = counts_per_turn as f32;
+        (turns * c).floor() / c
+    };
+    Message::EncoderEstimates {
+        node,
+        pos_turns,
+        vel_turns_s: drive.wheel_rad_s_to_motor_vel(rate as f32),
+    }
 }
 
 /// Runs until `stop` is set.
@@ -211,11 +327,48 @@ pub fn run(cfg: &SimConfig, spec: &BusSpec, scenario: Scenario, stop: &AtomicBoo
     run_with_faults(cfg, spec, scenario, Faults::default(), stop)
 }
 
-/// Runs until `stop` is set, injecting `faults`.
+/// Runs the free robot until `stop` is set, injecting `faults`.
 pub fn run_with_faults(
     cfg: &SimConfig,
     spec: &BusSpec,
     scenario: Scenario,
+    faults: Faults,
+    stop: &AtomicBool,
+) -> Result<()> {
+    tracing::info!(?scenario, "the plant: the robot, held until the drives arm");
+    let robot = Robot {
+        model: Model::new(cfg.robot).with_drivetrain(cfg.drivetrain),
+        state: PlantState::default(),
+        released: false,
+        fallen: false,
+        t: 0.0,
+        disturbance: scenario.disturbance(cfg),
+        fallen_rad: cfg.plant.fallen_rad,
+    };
+    run_plant(cfg, spec, Plant::Free(robot), faults, stop)
+}
+
+/// Runs the robot on its stand until `stop` is set (`--stand`), injecting `faults`; hand turns
+/// arrive on `hands`.
+pub fn run_on_stand(
+    cfg: &SimConfig,
+    spec: &BusSpec,
+    faults: Faults,
+    hands: Receiver<HandTurn>,
+    stop: &AtomicBool,
+) -> Result<()> {
+    let stand = Stand::new(cfg.plant.stand_pitch_rad, cfg.robot.jr, cfg.drivetrain);
+    tracing::info!(
+        pitch_rad = stand.pitch_rad,
+        "the plant: on its stand, the wheels free (stdin: turn right|left forward|backward)"
+    );
+    run_plant(cfg, spec, Plant::Stand { stand, hands }, faults, stop)
+}
+
+fn run_plant(
+    cfg: &SimConfig,
+    spec: &BusSpec,
+    mut plant: Plant,
     faults: Faults,
     stop: &AtomicBool,
 ) -> Result<()> {
@@ -244,41 +397,9 @@ pub fn run_with_faults(
         Axis::new(nodes.node(Wheel::Right)),
         Axis::new(nodes.node(Wheel::Left)),
     ];
-    let model = Model::new(cfg.robot);
-    let mut robot = Robot {
-        model,
-        state: PlantState::default(),
-        released: false,
-        fallen: false,
-        t: 0.0,
-        disturbance: scenario.disturbance(cfg),
-        fallen_rad: cfg.plant.fallen_rad,
-    };
     let s = &cfg.sensors;
     let mut rng = StdRng::seed_from_u64(s.seed);
-    let noise: Vec<Option<Normal<f64>>> = s
-        .imu_noise_std
-        .iter()
-        .map(|std| {
-            if *std > 0.0 {
-                Normal::new(0.0, *std).ok()
-            } else {
-                None
-            }
-        })
-        .collect();
-    let noisy = |i: usize, value: f64, rng: &mut StdRng| -> f32 {
-        let n = noise[i].map_or(0.0, |n| n.sample(rng));
-        (value + s.imu_bias[i] + n) as f32
-    };
-    let quantise = |turns: f32| -> f32 {
-        if s.encoder_counts_per_turn == 0 {
-            turns
-        } else {
-            let c = s.encoder_counts_per_turn as f32;
-            (turns * c).floor() / c
-        }
-    };
+    let imu = Imu::new(s);
 
     let h = 1.0 / cfg.rate_hz;
     let period = Duration::from_secs_f64(h);
@@ -293,11 +414,11 @@ pub fn run_with_faults(
     let mut next = started;
     let mut seq = 0u64;
     let mut step = 0u64;
-    let (r, d_bar) = (cfg.robot.r, cfg.robot.d_bar);
+    let mut armed = false;
     // CLOCK_MONOTONIC after the last period whose frames were all sent; silence not yet begun.
     let mut frames_sent_ns = 0u64;
     let mut silent = false;
-    tracing::info!(bus = %spec, rate_hz = cfg.rate_hz, ?scenario, ?faults, prefix = names.prefix(), "balanced-sim running");
+    tracing::info!(bus = %spec, rate_hz = cfg.rate_hz, ?faults, prefix = names.prefix(), "balanced-sim running");
     let [right, left] = [0, 1].map(|i| power.axis(i));
     tracing::info!(bus_v = right.bus_voltage_v, soc = power.battery().soc(), motor_c = ?[right.motor_c, left.motor_c], fet_c = ?[right.fet_c, left.fet_c], dead_motor = ?power.dead_motor(), "power side");
 
@@ -322,9 +443,9 @@ pub fn run_with_faults(
         for axis in axes.iter_mut() {
             axis.tick(now_ns, watchdog_ns);
         }
-        if !robot.released && axes.iter().all(|a| a.state == AxisState::ClosedLoopControl) {
-            robot.released = true;
-            tracing::info!("drives armed: the robot leaves its stand");
+        if !armed && axes.iter().all(|a| a.state == AxisState::ClosedLoopControl) {
+            armed = true;
+            plant.armed();
         }
         // The drives' own limit is at the wheel; a dead motor produces none of its command.
         let motor_limit = (d.torque_limit_nm / f64::from(d.gear_ratio)) as f32;
@@ -333,59 +454,39 @@ pub fn run_with_faults(
             let produced = power.produced_torque(i, commanded[i]) as f32;
             f64::from(wheels[i].motor_nm_to_wheel_nm(produced))
         });
-        robot.step(
-            h,
-            Torques {
-                c_theta: 0.5 * (tau[0] + tau[1]),
-                c_delta: 0.5 * (tau[0] - tau[1]),
-            },
-        );
+        let applied = plant.step(h, tau);
 
         let silence = faults
             .silence
-            .filter(|(_, after_s)| robot.released && robot.t >= *after_s)
+            .filter(|(_, after_s)| plant.fault_clock().is_some_and(|t| t >= *after_s))
             .map(|(which, _)| which);
         if let (Some(which), false) = (silence, silent) {
             silent = true;
             // The daemon took the last of these frames off the bus no earlier than this.
             tracing::warn!(
                 silence = ?which,
-                t_sim = robot.t,
+                t_sim = plant.t(),
                 last_frame_ns = frames_sent_ns,
                 "fault injection: frames no longer sent"
             );
         }
 
         // Sensors, after the step: what the robot looks like now.
-        let p = robot.state;
-        let wheel = [1.0, -1.0].map(|side| wheel_motion(&p, side, r, d_bar));
+        let p = plant.body();
+        let wheel = plant.wheels();
         let motor_turns_s =
             [0, 1].map(|i| f64::from(wheels[i].wheel_rad_s_to_motor_vel(wheel[i].1 as f32)));
         power.step(h, commanded, motor_turns_s);
-        drives::update_from_power(&mut axes, &power, robot.t);
-        let dist = if robot.released {
-            robot.disturbance.at(robot.t)
-        } else {
-            [0.0; 3]
-        };
-        let imu_pitch = Message::ImuPitch {
-            pitch_rad: noisy(0, p.theta, &mut rng),
-            pitch_rate_rad_s: noisy(1, p.theta_dot, &mut rng),
-        };
-        let imu_yaw = Message::ImuYaw {
-            yaw_rad: p.delta as f32,
-            yaw_rate_rad_s: noisy(2, p.omega, &mut rng),
-        };
+        drives::update_from_power(&mut axes, &power, plant.t());
+        let dist = plant.disturbance();
+        let imu_frames = imu.frames([p.theta, p.theta_dot], [p.delta, p.omega], &mut rng);
         if !silence.is_some_and(Silence::imu) {
-            to_daemon.push(step, imu_pitch.encode(), &mut rng);
-            to_daemon.push(step, imu_yaw.encode(), &mut rng);
+            for m in imu_frames {
+                to_daemon.push(step, m.encode(), &mut rng);
+            }
         }
-        for (i, (angle, rate)) in wheel.into_iter().enumerate() {
-            let m = Message::EncoderEstimates {
-                node: axes[i].node,
-                pos_turns: quantise(wheels[i].wheel_rad_to_motor_turns(angle as f32)),
-                vel_turns_s: wheels[i].wheel_rad_s_to_motor_vel(rate as f32),
-            };
+        for (i, motion) in wheel.into_iter().enumerate() {
+            let m = encoder_estimates(&wheels[i], axes[i].node, motion, s.encoder_counts_per_turn);
             if !silence.is_some_and(|s| s.encoder(i)) {
                 to_daemon.push(step, m.encode(), &mut rng);
             }
@@ -408,7 +509,7 @@ pub fn run_with_faults(
         let _ = truth.send_copy(TruthSample {
             seq,
             t_ns: monotonic_ns(),
-            t_sim: robot.t,
+            t_sim: plant.t(),
             x: p.x,
             v: p.v,
             theta: p.theta,
@@ -418,8 +519,8 @@ pub fn run_with_faults(
             x_world: p.px,
             y_world: p.py,
             d: dist,
-            tau_right: tau[0],
-            tau_left: tau[1],
+            tau_right: applied[0],
+            tau_left: applied[1],
         });
         seq += 1;
         step += 1;
@@ -435,7 +536,7 @@ pub fn run_with_faults(
     let b = power.battery();
     tracing::info!(
         steps = step,
-        fallen = robot.fallen,
+        fallen = plant.fallen(),
         soc = b.soc(),
         bus_v = b.terminal_v(),
         lowest_bus_v,
@@ -446,116 +547,4 @@ pub fn run_with_faults(
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-    use drivers::CanId;
-
-    fn frame(i: u8) -> CanFrame {
-        CanFrame::new_data(CanId::Standard(0x100), &[i]).unwrap()
-    }
-
-    fn impairment(
-        latency_periods: u32,
-        loss: f64,
-        duplicate: f64,
-        reorder: f64,
-    ) -> crate::sim_config::SimBusConfig {
-        crate::sim_config::SimBusConfig {
-            latency_periods,
-            loss,
-            duplicate,
-            reorder,
-        }
-    }
-
-    #[test]
-    fn the_link_duplicates_and_reorders_what_it_is_told_to() {
-        let mut rng = StdRng::seed_from_u64(3);
-        let mut link = Link::new(impairment(0, 0.0, 0.2, 0.0));
-        for step in 0..10_000u64 {
-            link.push(step, frame(0), &mut rng);
-        }
-        let n = std::iter::from_fn(|| link.due(u64::MAX)).count();
-        assert!((n as f64 / 10_000.0 - 1.2).abs() < 0.02, "{n} delivered");
-        let mut link = Link::new(impairment(0, 0.0, 0.0, 0.3));
-        for i in 0..200u64 {
-            link.push(i, frame(i as u8), &mut rng);
-        }
-        let order: Vec<u8> = std::iter::from_fn(|| link.due(u64::MAX))
-            .map(|f| f.data()[0])
-            .collect();
-        assert_eq!(order.len(), 200, "nothing lost");
-        let swapped = order.windows(2).filter(|w| w[1] < w[0]).count();
-        assert!(swapped > 20 && swapped < 100, "{swapped} inversions");
-    }
-
-    #[test]
-    fn the_link_delays_by_whole_periods_in_order() {
-        let mut rng = StdRng::seed_from_u64(1);
-        let mut link = Link::new(impairment(3, 0.0, 0.0, 0.0));
-        for step in 0..5u64 {
-            link.push(step, frame(step as u8), &mut rng);
-        }
-        assert!(link.due(2).is_none(), "nothing before 3 periods");
-        assert_eq!(link.due(3).map(|f| f.data()[0]), Some(0));
-        assert!(link.due(3).is_none());
-        let late: Vec<u8> = std::iter::from_fn(|| link.due(10))
-            .map(|f| f.data()[0])
-            .collect();
-        assert_eq!(late, [1, 2, 3, 4]);
-    }
-
-    #[test]
-    fn the_link_loses_the_configured_fraction() {
-        let mut rng = StdRng::seed_from_u64(7);
-        let mut link = Link::new(impairment(0, 0.1, 0.0, 0.0));
-        for step in 0..20_000u64 {
-            link.push(step, frame(0), &mut rng);
-        }
-        let delivered = std::iter::from_fn(|| link.due(u64::MAX)).count();
-        let lost = 1.0 - delivered as f64 / 20_000.0;
-        assert!((lost - 0.1).abs() < 0.01, "lost {lost}");
-    }
-
-    #[test]
-    fn silence_names_its_frames() {
-        assert!(Silence::Imu.imu() && !Silence::Imu.encoder(0) && !Silence::Imu.encoder(1));
-        assert!(Silence::EncoderRight.encoder(0) && !Silence::EncoderRight.encoder(1));
-        assert!(!Silence::EncoderLeft.encoder(0) && Silence::EncoderLeft.encoder(1));
-        assert!(Silence::Encoders.encoder(0) && Silence::Encoders.encoder(1));
-        assert!(!Silence::Encoders.imu());
-    }
-
-    #[test]
-    fn a_held_robot_stays_put_and_a_fallen_one_lies_still() {
-        let cfg = control::paper_defaults();
-        let mut robot = Robot {
-            model: Model::new(cfg.robot),
-            state: PlantState::default(),
-            released: false,
-            fallen: false,
-            t: 0.0,
-            disturbance: Disturbance::Paper { scale: 1.0 },
-            fallen_rad: 1.5,
-        };
-        robot.step(
-            1e-3,
-            Torques {
-                c_theta: 1.0,
-                c_delta: 0.0,
-            },
-        );
-        assert_eq!(
-            (robot.state, robot.t),
-            (PlantState::default(), 0.0),
-            "on its stand"
-        );
-        robot.released = true;
-        for _ in 0..5000 {
-            robot.step(1e-3, Torques::default());
-        }
-        assert!(robot.fallen, "no torque: it falls");
-        assert_eq!(robot.state.theta.abs(), 1.5);
-        assert_eq!((robot.state.theta_dot, robot.state.v), (0.0, 0.0));
-    }
-}
+mod tests;

@@ -3,7 +3,7 @@
 
 use std::path::{Path, PathBuf};
 
-use control::RobotParams;
+use control::{Drivetrain, RobotParams};
 use serde::Deserialize;
 use settings::{parse_robot, ConfigError};
 
@@ -14,8 +14,84 @@ pub struct PlantConfig {
     /// height are the parameter file's times these factors.
     pub mp_scale: f64,
     pub l_scale: f64,
+    /// Factors on the parameter file's body pitch inertia Jp and yaw inertia Jδ; 1 when absent.
+    #[serde(default = "one")]
+    pub jp_scale: f64,
+    #[serde(default = "one")]
+    pub j_delta_scale: f64,
+    /// Produced over commanded wheel torque [right, left], each in (0, 2]; [1, 1] when absent.
+    #[serde(default = "ones")]
+    pub torque_scale: [f64; 2],
+    /// b: viscous friction per wheel on its rate relative to the body, N·m·s/rad; 0 when absent.
+    #[serde(default)]
+    pub viscous_friction_nm_s_per_rad: f64,
     /// |θ| at which the body lies on the floor, rad.
     pub fallen_rad: f64,
+    /// The pitch at which `run --stand` holds the body, rad (a forward lean); 0.1 when absent.
+    #[serde(default = "stand_pitch")]
+    pub stand_pitch_rad: f64,
+}
+
+fn one() -> f64 {
+    1.0
+}
+
+fn ones() -> [f64; 2] {
+    [1.0, 1.0]
+}
+
+fn one_sign() -> i8 {
+    1
+}
+
+fn stand_pitch() -> f64 {
+    0.1
+}
+
+impl PlantConfig {
+    /// What stands between the drives' torques and the wheels.
+    pub fn drivetrain(&self) -> Drivetrain {
+        Drivetrain {
+            torque_scale: self.torque_scale,
+            viscous_nm_s_per_rad: self.viscous_friction_nm_s_per_rad,
+        }
+    }
+
+    fn validate(&self) -> Result<(), ConfigError> {
+        for (key, v) in [
+            ("plant.mp_scale", self.mp_scale),
+            ("plant.l_scale", self.l_scale),
+            ("plant.jp_scale", self.jp_scale),
+            ("plant.j_delta_scale", self.j_delta_scale),
+            ("plant.fallen_rad", self.fallen_rad),
+        ] {
+            positive(key, v)?;
+        }
+        if !self
+            .torque_scale
+            .iter()
+            .all(|k| k.is_finite() && *k > 0.0 && *k <= 2.0)
+        {
+            return Err(invalid(
+                "plant.torque_scale",
+                format!("each must be in (0, 2] (got {:?})", self.torque_scale),
+            ));
+        }
+        non_negative(
+            "plant.viscous_friction_nm_s_per_rad",
+            self.viscous_friction_nm_s_per_rad,
+        )?;
+        if !(self.stand_pitch_rad.is_finite() && self.stand_pitch_rad.abs() < self.fallen_rad) {
+            return Err(invalid(
+                "plant.stand_pitch_rad",
+                format!(
+                    "must be finite with |·| below plant.fallen_rad = {} (got {})",
+                    self.fallen_rad, self.stand_pitch_rad
+                ),
+            ));
+        }
+        Ok(())
+    }
 }
 
 /// Disturbance profiles.
@@ -51,6 +127,12 @@ pub struct SensorConfig {
     pub encoder_counts_per_turn: u32,
     /// Seed of the noise and frame-loss generator, for reproducible runs.
     pub seed: u64,
+    /// ±1: an IMU mounted the other way round (−1) reports the negated pitch and pitch rate,
+    /// or yaw and yaw rate; 1 when absent.
+    #[serde(default = "one_sign")]
+    pub imu_pitch_sign: i8,
+    #[serde(default = "one_sign")]
+    pub imu_yaw_sign: i8,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
@@ -280,6 +362,8 @@ struct SimFile {
 pub struct SimConfig {
     /// The plant's parameters, mismatch applied.
     pub robot: RobotParams,
+    /// The plant's drivetrain (`[plant]` torque_scale and viscous friction).
+    pub drivetrain: Drivetrain,
     pub rate_hz: f64,
     pub plant: PlantConfig,
     pub disturbance: DisturbanceConfig,
@@ -334,11 +418,12 @@ impl SimConfig {
         let robot_path = settings::resolve(path, &file.robot_params);
         let mut robot = parse_robot(&robot_path, &read(&robot_path)?)?;
         positive("rate_hz", file.rate_hz)?;
-        positive("plant.mp_scale", file.plant.mp_scale)?;
-        positive("plant.l_scale", file.plant.l_scale)?;
-        positive("plant.fallen_rad", file.plant.fallen_rad)?;
-        robot.mp *= file.plant.mp_scale;
-        robot.l *= file.plant.l_scale;
+        let pl = &file.plant;
+        pl.validate()?;
+        robot.mp *= pl.mp_scale;
+        robot.l *= pl.l_scale;
+        robot.jp *= pl.jp_scale;
+        robot.j_delta *= pl.j_delta_scale;
         let d = &file.disturbance;
         finite("disturbance.scale", &[d.scale])?;
         finite("disturbance.step", &d.step)?;
@@ -365,6 +450,8 @@ impl SimConfig {
             }
         }
         for (key, dir) in [
+            ("sensors.imu_pitch_sign", s.imu_pitch_sign),
+            ("sensors.imu_yaw_sign", s.imu_yaw_sign),
             ("drives.right_direction", dr.right_direction),
             ("drives.left_direction", dr.left_direction),
         ] {
@@ -386,6 +473,7 @@ impl SimConfig {
             .map_err(|e| invalid("ipc.prefix", e.to_string()))?;
         Ok(Self {
             robot,
+            drivetrain: file.plant.drivetrain(),
             rate_hz: file.rate_hz,
             plant: file.plant,
             disturbance: file.disturbance,
@@ -399,118 +487,4 @@ impl SimConfig {
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn root() -> PathBuf {
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/config")
-    }
-
-    fn load_with(from: &str, to: &str) -> Result<SimConfig, ConfigError> {
-        static RUN: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
-        let root = root();
-        let dir = std::env::temp_dir().join(format!(
-            "balanced-sim-config-{}-{}",
-            std::process::id(),
-            RUN.fetch_add(1, std::sync::atomic::Ordering::Relaxed)
-        ));
-        std::fs::create_dir_all(&dir).unwrap();
-        let text = std::fs::read_to_string(root.join("sim.toml")).unwrap();
-        assert!(text.contains(from));
-        std::fs::write(dir.join("sim.toml"), text.replace(from, to)).unwrap();
-        std::fs::copy(root.join("robot.toml"), dir.join("robot.toml")).unwrap();
-        SimConfig::load(&dir.join("sim.toml"))
-    }
-
-    #[test]
-    fn the_shipped_file_loads_and_mismatch_scales_the_plant() {
-        let cfg = load_with("mp_scale = 1.0", "mp_scale = 1.2").unwrap();
-        assert!((cfg.robot.mp - 4.8).abs() < 1e-12);
-        assert_eq!(cfg.drives.watchdog_timeout_ms, 100.0);
-        assert_eq!(cfg.power, crate::power::tests::healthy());
-    }
-
-    #[test]
-    fn bad_values_are_named() {
-        for (from, to, key) in [
-            ("loss = 0.0", "loss = 1.5", "bus.loss"),
-            (
-                "left_direction = -1",
-                "left_direction = 0",
-                "drives.left_direction",
-            ),
-            (
-                "watchdog_timeout_ms = 100.0",
-                "watchdog_timeout_ms = 0.0",
-                "drives.watchdog_timeout_ms",
-            ),
-            (
-                "imu_noise_std = [0.0, 0.0, 0.0]",
-                "imu_noise_std = [0.0, -1.0, 0.0]",
-                "sensors.imu_noise_std",
-            ),
-            ("profile = \"paper\"", "profile = \"gusty\"", "gusty"),
-            ("seed = 1", "seed = 1\nsalt = 2", "salt"),
-            ("soc_start = 0.9", "soc_start = 1.5", "power.soc_start"),
-            ("cells = 6", "cells = 0", "power.cells"),
-            (
-                "capacity_ah = 5.0",
-                "capacity_ah = 0.0",
-                "power.capacity_ah",
-            ),
-            (
-                "internal_resistance_ohm = 0.1",
-                "internal_resistance_ohm = -0.1",
-                "power.internal_resistance_ohm",
-            ),
-            (
-                "motor_temp_start_c = [25.0, 25.0]",
-                "motor_temp_start_c = [25.0, nan]",
-                "power.motor_temp_start_c",
-            ),
-            (
-                "undervoltage_trip_v = 18.0",
-                "undervoltage_trip_v = 25.5",
-                "power.undervoltage_trip_v",
-            ),
-            (
-                "motor_over_temp_c = 110.0",
-                "motor_over_temp_c = 20.0",
-                "power.motor_over_temp_c",
-            ),
-            (
-                "telemetry_interval_ms = 50.0",
-                "telemetry_interval_ms = -5.0",
-                "power.telemetry_interval_ms",
-            ),
-            ("dead_motor = \"none\"", "dead_motor = \"both\"", "both"),
-            // A missing key is named, and so is one the section does not have.
-            ("idle_current_a = 0.3", "", "idle_current_a"),
-            ("cells = 6", "cells = 6\nvoltage_v = 24.0", "voltage_v"),
-        ] {
-            let msg = load_with(from, to).unwrap_err().to_string();
-            assert!(msg.contains(key), "{to}: {msg}");
-        }
-    }
-
-    #[test]
-    fn the_power_variants_load_and_differ_only_in_their_power_side() {
-        let shipped = SimConfig::load(&root().join("sim.toml")).unwrap();
-        let variant = |name: &str| {
-            let cfg = SimConfig::load(&root().join(name)).unwrap();
-            let same = SimConfig {
-                power: shipped.power.clone(),
-                ..cfg.clone()
-            };
-            assert_eq!(same, shipped, "{name}: only [power] differs");
-            cfg.power
-        };
-        let weak = crate::power::PowerModel::new(&variant("sim-weak-battery.toml"));
-        let rest_v = weak.axis(0).bus_voltage_v;
-        assert!(rest_v > 21.0 && rest_v < 22.0, "at rest {rest_v} V");
-        let hot = variant("sim-hot-motor.toml");
-        assert!(hot.motor_temp_start_c[0] > 80.0 && hot.motor_temp_start_c[0] < 100.0);
-        assert_eq!(hot.motor_temp_start_c[1], hot.ambient_c);
-        assert_eq!(variant("sim-dead-motor.toml").dead_motor, DeadMotor::Right);
-    }
-}
+mod tests;

@@ -1,4 +1,4 @@
-//! The daemon's sections of a configuration file (`[rt]`, `[bus]`, `[drives]`, `[safety]`,
+//! The daemon's sections of a configuration file (`[rt]`, `[bus]`, `[drives]`, `[imu]`, `[safety]`,
 //! `[reference]`, `[ipc]`, `[health]`) as plain typed values: every key required unless it says otherwise,
 //! unknown keys refused. Their bounds and cross-checks are the daemon's (`daemon::config`).
 
@@ -7,6 +7,7 @@ use std::path::PathBuf;
 use serde::de::IgnoredAny;
 use serde::Deserialize;
 
+pub use crate::commission::CommissionConfig;
 pub use crate::health::{BatteryConfig, HealthConfig, StallConfig, TemperatureConfig};
 
 /// Real-time scheduling of the control thread.
@@ -76,6 +77,27 @@ pub struct DrivesConfig {
     pub arming_timeout_ms: f64,
 }
 
+/// How the IMU is mounted: +1 when its axes agree with the model's (pitch positive leaning
+/// forward, yaw positive counter-clockwise seen from above), −1 when it reports the negated
+/// angle and rate. Applied where its frames are decoded, before anything reads them. The
+/// section is optional, aligned when absent: configurations and recordings from before it
+/// described an aligned IMU.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ImuConfig {
+    pub pitch_sign: i8,
+    pub yaw_sign: i8,
+}
+
+impl Default for ImuConfig {
+    fn default() -> Self {
+        Self {
+            pitch_sign: 1,
+            yaw_sign: 1,
+        }
+    }
+}
+
 /// Fault thresholds.
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -101,6 +123,44 @@ pub enum ReferenceKind {
     Profile,
     /// Velocity commands from the command service; at rest until one arrives.
     Commands,
+    /// The sweeps of an identification run (`[reference.excitation]`).
+    Excitation,
+}
+
+/// The sweeps of `kind = "excitation"` (docs/identification.md, "The excitation").
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ExcitationConfig {
+    /// Peak v_r, m/s (within `max_speed_m_s`).
+    pub v_amplitude_m_s: f64,
+    /// Peak ω_r, rad/s (within `max_yaw_rate_rad_s`).
+    pub omega_amplitude_rad_s: f64,
+    /// The band swept, Hz.
+    pub f_min_hz: f64,
+    pub f_max_hz: f64,
+    /// One sweep from f_min to f_max, s; up and down, repeated.
+    pub sweep_s: f64,
+    /// Peak v̇_r and ω̇_r: above these the amplitudes fall as 1/f.
+    pub accel_limit_m_s2: f64,
+    pub yaw_accel_limit_rad_s2: f64,
+    /// The amplitudes rise from zero over this long after arming, s.
+    pub fade_in_s: f64,
+}
+
+impl ExcitationConfig {
+    /// The controller's description of these sweeps (not yet checked against any bound).
+    pub fn spec(&self) -> control::ExcitationSpec {
+        control::ExcitationSpec {
+            v_amplitude: self.v_amplitude_m_s,
+            omega_amplitude: self.omega_amplitude_rad_s,
+            f_min_hz: self.f_min_hz,
+            f_max_hz: self.f_max_hz,
+            sweep_s: self.sweep_s,
+            accel_limit: self.accel_limit_m_s2,
+            yaw_accel_limit: self.yaw_accel_limit_rad_s2,
+            fade_in_s: self.fade_in_s,
+        }
+    }
 }
 
 #[derive(Debug, Clone, PartialEq, Deserialize)]
@@ -116,6 +176,9 @@ pub struct ReferenceConfig {
     /// CSV (`t,v,omega`) for `kind = "profile"`, relative to this file.
     #[serde(default)]
     pub profile: Option<PathBuf>,
+    /// The sweeps for `kind = "excitation"`.
+    #[serde(default)]
+    pub excitation: Option<ExcitationConfig>,
     /// Bounds on every reference, configured or commanded.
     pub max_speed_m_s: f64,
     pub max_yaw_rate_rad_s: f64,
@@ -141,10 +204,13 @@ pub struct DaemonSections {
     pub rt: RtConfig,
     pub bus: BusConfig,
     pub drives: DrivesConfig,
+    pub imu: ImuConfig,
     pub safety: SafetyConfig,
     pub reference: ReferenceConfig,
     pub ipc: IpcConfig,
     pub health: HealthConfig,
+    /// `[commission]`: only `balanced commission` needs it.
+    pub commission: Option<CommissionConfig>,
 }
 
 /// The whole file as the daemon reads it: the controller's keys are accepted (their contents
@@ -163,10 +229,14 @@ pub(crate) struct DaemonFile {
     rt: RtConfig,
     bus: BusConfig,
     drives: DrivesConfig,
+    #[serde(default)]
+    imu: ImuConfig,
     safety: SafetyConfig,
     reference: ReferenceConfig,
     ipc: IpcConfig,
     health: HealthConfig,
+    #[serde(default)]
+    commission: Option<CommissionConfig>,
 }
 
 impl From<DaemonFile> for DaemonSections {
@@ -175,10 +245,12 @@ impl From<DaemonFile> for DaemonSections {
             rt: f.rt,
             bus: f.bus,
             drives: f.drives,
+            imu: f.imu,
             safety: f.safety,
             reference: f.reference,
             ipc: f.ipc,
             health: f.health,
+            commission: f.commission,
         }
     }
 }

@@ -21,10 +21,12 @@ pub const DAEMON_SECTIONS: &[&str] = &[
     "rt",
     "bus",
     "drives",
+    "imu",
     "safety",
     "reference",
     "ipc",
     "health",
+    "commission",
 ];
 
 /// The controller's settings as they appear in a configuration file.

@@ -5,6 +5,7 @@
 //! typed values for the daemon to check against its bounds. The robot parameter file
 //! (`robot.toml`) and a velocity profile (CSV) are named relative to the configuration file.
 
+pub mod commission;
 pub mod daemon;
 pub mod error;
 pub mod file;

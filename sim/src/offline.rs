@@ -28,6 +28,8 @@ pub struct OfflineSim<C = Controller> {
     substeps: usize,
     fell_at: Option<f64>,
     sensors: Sensors,
+    /// What the controller was handed in the last period (the row holds the truth).
+    measured: Measurement,
 }
 
 impl<C: TrackingLaw> OfflineSim<C> {
@@ -51,6 +53,7 @@ impl<C: TrackingLaw> OfflineSim<C> {
             substeps,
             fell_at: None,
             sensors: Sensors::perfect(),
+            measured: Measurement::default(),
         }
     }
 
@@ -66,6 +69,12 @@ impl<C: TrackingLaw> OfflineSim<C> {
 
     pub fn fell_at(&self) -> Option<f64> {
         self.fell_at
+    }
+
+    /// The measurement the controller was handed in the last [`OfflineSim::step`]: what a
+    /// recording of the daemon holds (noise and latency included), where the row holds the truth.
+    pub fn measured(&self) -> &Measurement {
+        &self.measured
     }
 
     /// The true state as the controller's measurement would be with perfect sensors.
@@ -92,6 +101,7 @@ impl<C: TrackingLaw> OfflineSim<C> {
         }
         let truth = self.measure();
         let m = self.sensors.sense(truth);
+        self.measured = m;
         let r = self.reference.sample();
         let out = self.controller.step(&m, &r);
         let d = self.disturbance.at(self.t);

@@ -27,6 +27,16 @@ pub const BITRATE: RangeInclusive<u32> = 10_000..=1_000_000;
 pub const MAX_SPEED_M_S: f64 = 3.0;
 /// Fastest reference yaw rate, rad/s.
 pub const MAX_YAW_RATE_RAD_S: f64 = 6.0;
+/// An excitation's peak v̇_r, m/s²: the robot leans about atan(a/g) to follow it (2 m/s²: 12°).
+pub const EXCITATION_ACCEL_M_S2_MAX: f64 = 2.0;
+/// …and its peak ω̇_r, rad/s².
+pub const EXCITATION_YAW_ACCEL_RAD_S2_MAX: f64 = 10.0;
+/// The band an excitation may sweep, Hz: above 10 Hz the sweep reaches the loop's own dynamics.
+pub const EXCITATION_HZ: RangeInclusive<f64> = 0.01..=10.0;
+/// One sweep, s.
+pub const EXCITATION_SWEEP_S: RangeInclusive<f64> = 1.0..=600.0;
+/// Fade-in, s.
+pub const EXCITATION_FADE_IN_S: RangeInclusive<f64> = 0.0..=60.0;
 /// Loop statistics interval, ms.
 pub const STATS_INTERVAL_MS: RangeInclusive<f64> = 10.0..=10_000.0;
 /// `ipc.recorder_wait_ms`: the daemon reports ready only after it, so it stays well inside
@@ -77,3 +87,32 @@ pub const STALL_MS: RangeInclusive<f64> = 20.0..=1000.0;
 pub const STALL_RELATIVE: RangeInclusive<f64> = 0.0..=1.0;
 /// `health.stall.iq_tolerance_a`.
 pub const STALL_IQ_A: RangeInclusive<f64> = 0.1..=100.0;
+
+/// `commission.observe_ms`: at least the 500 ms in which a controller that holds drives armed
+/// is always heard (`safety::FOREIGN_QUIET_NS`), at most 10 s.
+pub const COMMISSION_OBSERVE_MS: RangeInclusive<f64> = 500.0..=10_000.0;
+/// `commission.imu_rate_hz`.
+pub const COMMISSION_IMU_RATE_HZ: RangeInclusive<f64> = 1.0..=10_000.0;
+/// `commission.imu_rate_tolerance`: a relative deviation.
+pub const COMMISSION_IMU_RATE_TOLERANCE: RangeInclusive<f64> = 0.01..=0.5;
+/// `commission.stand_pitch_rad`: a stand holds the body well short of the floor.
+pub const COMMISSION_STAND_PITCH_RAD: RangeInclusive<f64> = -1.0..=1.0;
+/// `commission.stand_pitch_tolerance_rad`.
+pub const COMMISSION_STAND_PITCH_TOLERANCE_RAD: RangeInclusive<f64> = 0.001..=0.3;
+/// `commission.rest_rate_tolerance_rad_s`.
+pub const COMMISSION_REST_RATE_RAD_S: RangeInclusive<f64> = 0.001..=0.5;
+/// `commission.hand_timeout_s`.
+pub const COMMISSION_HAND_TIMEOUT_S: RangeInclusive<f64> = 1.0..=120.0;
+/// `commission.hand_min_rad`: more than a drive's encoder noise, less than a turn.
+pub const COMMISSION_HAND_MIN_RAD: RangeInclusive<f64> = 0.05..=6.0;
+/// `commission.pulse_torque_nm`: a pulse on a free wheel needs little; at most 1 N·m (and
+/// at most `limits.torque_per_wheel_nm`), so a mistake cannot hurt a hand near the wheel.
+pub const COMMISSION_PULSE_TORQUE_NM_MAX: f64 = 1.0;
+/// `commission.pulse_ms`: at most a second of torque.
+pub const COMMISSION_PULSE_MS: RangeInclusive<f64> = 20.0..=1000.0;
+/// Control periods a pulse spans at least: the initial acceleration is fitted to its samples.
+pub const COMMISSION_PULSE_PERIODS_MIN: f64 = 10.0;
+/// `commission.pulse_speed_limit_rad_s`: the pulse ends before a free wheel spins fast.
+pub const COMMISSION_PULSE_SPEED_RAD_S: RangeInclusive<f64> = 0.5..=20.0;
+/// `commission.jr_tolerance`: a factor, at least 1.1 (measurement and friction), at most 10.
+pub const COMMISSION_JR_TOLERANCE: RangeInclusive<f64> = 1.1..=10.0;

@@ -4,9 +4,9 @@
 use std::ops::RangeInclusive;
 use std::path::Path;
 
-use control::{ControlConfig, Profile};
-use drivers::{Direction, NodeMap, OdriveFirmware, WheelDrive};
-use settings::daemon::{DrivesConfig, Firmware, ReferenceConfig, ReferenceKind};
+use control::{ControlConfig, Excitation, Profile};
+use drivers::{Direction, ImuMounting, NodeMap, OdriveFirmware, WheelDrive};
+use settings::daemon::{DrivesConfig, Firmware, ImuConfig, ReferenceConfig, ReferenceKind};
 use settings::{ConfigError, DaemonSections};
 
 use super::bounds;
@@ -274,6 +274,18 @@ pub(super) fn wheel(key: &str, sign: i8, d: &DrivesConfig) -> Result<WheelDrive,
         .map_err(|e| invalid("drives.gear_ratio", e.to_string()))
 }
 
+/// The IMU's mounting from `[imu]`.
+pub(super) fn imu_mounting(imu: &ImuConfig) -> Result<ImuMounting, ConfigError> {
+    let sign = |key: &str, sign: i8| {
+        Direction::from_sign(sign)
+            .ok_or_else(|| invalid(key, format!("must be 1 or -1 (got {sign})")))
+    };
+    Ok(ImuMounting {
+        pitch: sign("imu.pitch_sign", imu.pitch_sign)?,
+        yaw: sign("imu.yaw_sign", imu.yaw_sign)?,
+    })
+}
+
 /// The reference profile, with a profile file read and parsed here rather than at arming.
 pub(super) fn profile(
     path: &Path,
@@ -312,5 +324,52 @@ pub(super) fn profile(
             }
             Profile::Table(table)
         }
+        ReferenceKind::Excitation => Profile::Excitation(excitation(r)?),
     })
+}
+
+/// The sweeps of `kind = "excitation"`, each figure within its bound and the amplitudes within
+/// the reference's speed bounds.
+fn excitation(r: &ReferenceConfig) -> Result<Excitation, ConfigError> {
+    let e = r.excitation.as_ref().ok_or_else(|| {
+        invalid(
+            "reference.excitation",
+            "is required for kind = \"excitation\"",
+        )
+    })?;
+    let key = |name: &str| format!("reference.excitation.{name}");
+    positive_at_most(
+        &key("v_amplitude_m_s"),
+        e.v_amplitude_m_s,
+        r.max_speed_m_s,
+        "m/s (reference.max_speed_m_s)",
+    )?;
+    positive_at_most(
+        &key("omega_amplitude_rad_s"),
+        e.omega_amplitude_rad_s,
+        r.max_yaw_rate_rad_s,
+        "rad/s (reference.max_yaw_rate_rad_s)",
+    )?;
+    positive_at_most(
+        &key("accel_limit_m_s2"),
+        e.accel_limit_m_s2,
+        bounds::EXCITATION_ACCEL_M_S2_MAX,
+        "m/s²",
+    )?;
+    positive_at_most(
+        &key("yaw_accel_limit_rad_s2"),
+        e.yaw_accel_limit_rad_s2,
+        bounds::EXCITATION_YAW_ACCEL_RAD_S2_MAX,
+        "rad/s²",
+    )?;
+    within(&key("f_min_hz"), e.f_min_hz, bounds::EXCITATION_HZ, "Hz")?;
+    within(&key("f_max_hz"), e.f_max_hz, bounds::EXCITATION_HZ, "Hz")?;
+    within(&key("sweep_s"), e.sweep_s, bounds::EXCITATION_SWEEP_S, "s")?;
+    within(
+        &key("fade_in_s"),
+        e.fade_in_s,
+        bounds::EXCITATION_FADE_IN_S,
+        "s",
+    )?;
+    Excitation::new(e.spec()).map_err(|err| invalid("reference.excitation", err.to_string()))
 }

@@ -8,6 +8,7 @@ fn bounds() -> ReferenceConfig {
         omega: 0.0,
         start: [0.0; 3],
         profile: None,
+        excitation: None,
         max_speed_m_s: 0.5,
         max_yaw_rate_rad_s: 1.0,
     }

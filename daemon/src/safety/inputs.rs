@@ -4,6 +4,7 @@
 
 use core::fmt::Write;
 
+use drivers::{AxisState, ControlMode, InputMode, Message, NodeId};
 use ipc_types::Text;
 
 use super::ms;
@@ -57,6 +58,18 @@ pub enum CommandFrame {
 }
 
 impl CommandFrame {
+    /// The kind of `m`, if it is a command frame for a drive.
+    pub fn of(m: &Message) -> Option<Self> {
+        Some(match m {
+            Message::Estop { .. } => CommandFrame::Estop,
+            Message::SetAxisState { .. } => CommandFrame::SetAxisState,
+            Message::SetControllerMode { .. } => CommandFrame::SetControllerMode,
+            Message::SetInputTorque { .. } => CommandFrame::SetInputTorque,
+            Message::ClearErrors { .. } => CommandFrame::ClearErrors,
+            _ => return None,
+        })
+    }
+
     /// The CANSimple name.
     pub fn name(self) -> &'static str {
         match self {
@@ -77,6 +90,31 @@ impl CommandFrame {
     ];
 }
 
+/// What arms one drive, in this order: Clear_Errors, Set_Controller_Mode (torque control,
+/// passthrough), a zero Set_Input_Torque, Set_Axis_State CLOSED_LOOP_CONTROL. The control
+/// loop's arming and `balanced commission`'s both send these.
+pub fn arm_messages(node: NodeId) -> [Message; 4] {
+    [
+        Message::ClearErrors {
+            node,
+            identify: false,
+        },
+        Message::SetControllerMode {
+            node,
+            control_mode: ControlMode::TorqueControl,
+            input_mode: InputMode::Passthrough,
+        },
+        Message::SetInputTorque {
+            node,
+            torque_nm: 0.0,
+        },
+        Message::SetAxisState {
+            node,
+            state: AxisState::ClosedLoopControl,
+        },
+    ]
+}
+
 /// A command frame for one of our drives that this daemon did not send (the bus never hands an
 /// endpoint its own frames).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -89,7 +127,19 @@ pub struct ForeignFrame {
 }
 
 impl ForeignFrame {
-    pub(super) fn describe(&self, out: &mut Text) {
+    /// `m`, received with `can_id`, if it is a command to one of our drives (decoding keeps
+    /// only our nodes' frames): another controller's, since the bus never hands an endpoint
+    /// the frames it sent itself.
+    pub fn of(m: &Message, can_id: u16) -> Option<Self> {
+        Some(ForeignFrame {
+            kind: CommandFrame::of(m)?,
+            can_id,
+            node: m.node()?.get(),
+        })
+    }
+
+    /// The frame's name, its CAN id and its node: "Set_Input_Torque (0x02e) to node 1".
+    pub fn describe(&self, out: &mut impl Write) {
         let _ = write!(
             out,
             "{} ({:#05x}) to node {}",
