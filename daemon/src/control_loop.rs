@@ -547,7 +547,7 @@ impl<B: CanBus> ControlLoop<B> {
             mode: decision.mode,
             exit: decision.exit,
             foreign: self.safety.foreign_heard(),
-            arm_blocked: health.gate.arm_refusal.map(|(cause, _)| cause),
+            arm_blocked: health.gate.arm_refusal.map(|r| r.cause()),
             tracking_blocked: health.tracking_blocked,
         }
     }

@@ -127,11 +127,55 @@ impl DriveTelemetry {
     }
 }
 
+/// Why an arm must be refused now, as figures: the sentence is written only when an arm is
+/// actually refused, not in every period the refusal stands.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum ArmRefusal {
+    /// The filtered cell voltage is at or below the limp level.
+    LowBattery {
+        cell_v: f64,
+        limp_v: f64,
+        hysteresis_v: f64,
+    },
+    /// This drive (0 right, 1 left) is over its maximum temperature.
+    OverTemperature { drive: usize },
+}
+
+impl ArmRefusal {
+    pub fn cause(&self) -> Cause {
+        match self {
+            ArmRefusal::LowBattery { .. } => Cause::LowBattery,
+            ArmRefusal::OverTemperature { .. } => Cause::OverTemperature,
+        }
+    }
+
+    /// The refusal as the operator reads it.
+    pub fn describe(&self) -> Text {
+        let mut t = Text::empty();
+        let _ = match *self {
+            ArmRefusal::LowBattery {
+                cell_v,
+                limp_v,
+                hysteresis_v,
+            } => write!(
+                t,
+                "arm refused: battery {cell_v:.3} V/cell, below {limp_v:.2} V/cell until it recovers by {hysteresis_v:.2}"
+            ),
+            ArmRefusal::OverTemperature { drive } => write!(
+                t,
+                "arm refused: {} drive over its maximum temperature",
+                NAMES[drive]
+            ),
+        };
+        t
+    }
+}
+
 /// What the health machine lets the safety machine know in a period.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct HealthGate {
     /// Why an arm must be refused now (a measured battery or temperature past its limit).
-    pub arm_refusal: Option<(Cause, Text)>,
+    pub arm_refusal: Option<ArmRefusal>,
     /// Arming may complete: every telemetry message fresh and nothing past its limit.
     pub ready: bool,
     /// Stop now: a stalled motor, or the end of a controlled stop.
@@ -319,25 +363,16 @@ impl Health {
     /// A measured level that forbids arming: the battery or a temperature past its limit.
     /// Telemetry that is merely missing does not refuse an arm: arming asks for it, and does
     /// not complete without it.
-    fn arm_refusal(&self) -> Option<(Cause, Text)> {
-        let mut t = Text::empty();
+    fn arm_refusal(&self) -> Option<ArmRefusal> {
         if self.battery >= HealthLevel::Limp {
-            let _ = write!(
-                t,
-                "arm refused: battery {:.3} V/cell, below {:.2} V/cell until it recovers by {:.2}",
-                self.cell_v.unwrap_or(0.0),
-                self.limits.cell_v[1],
-                self.limits.cell_hysteresis_v
-            );
-            return Some((Cause::LowBattery, t));
+            return Some(ArmRefusal::LowBattery {
+                cell_v: self.cell_v.unwrap_or(0.0),
+                limp_v: self.limits.cell_v[1],
+                hysteresis_v: self.limits.cell_hysteresis_v,
+            });
         }
-        let hot = (0..2).find(|&i| self.thermal[i] >= HealthLevel::Limp)?;
-        let _ = write!(
-            t,
-            "arm refused: {} drive over its maximum temperature",
-            NAMES[hot]
-        );
-        Some((Cause::OverTemperature, t))
+        let drive = (0..2).find(|&i| self.thermal[i] >= HealthLevel::Limp)?;
+        Some(ArmRefusal::OverTemperature { drive })
     }
 }
 

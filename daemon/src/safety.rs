@@ -396,9 +396,9 @@ impl Safety {
                 {
                     self.pending_arm = false;
                     transition = Some(self.notice(Cause::ForeignController, why));
-                } else if let Some((cause, why)) = o.health.arm_refusal {
+                } else if let Some(refusal) = o.health.arm_refusal {
                     self.pending_arm = false;
-                    transition = Some(self.notice(cause, why));
+                    transition = Some(self.notice(refusal.cause(), refusal.describe()));
                 } else {
                     self.pending_arm = false;
                     self.commanded = true;

@@ -230,7 +230,7 @@ fn reported(json: &serde_json::Value, param: &str) -> (f64, f64) {
 /// `balanced check-config` on the identified robot file.
 #[test]
 fn the_real_programs_record_an_excitation_run_that_identifies_the_plant() {
-    use e2e::{binary, config, scratch, shm_bus_of, unique, Proc};
+    use e2e::{binary, config, scratch, shm_bus_of, spawn_daemon, spawn_sim, unique, Proc};
     use std::process::Command;
     use std::time::Duration;
 
@@ -247,7 +247,9 @@ fn the_real_programs_record_an_excitation_run_that_identifies_the_plant() {
             ("[ipc]", "[ipc]\nrecorder_wait_ms = 5000.0".into()),
         ],
     );
-    let sim_cfg = config(&dir, "sim-mismatch.toml", std::slice::from_ref(&prefix));
+    // The mismatched plant, where the harness starts the simulator's configuration from.
+    let mismatch = config(&dir, "sim-mismatch.toml", std::slice::from_ref(&prefix));
+    std::fs::rename(&mismatch, dir.join("sim.toml")).unwrap();
     let bus = shm_bus_of(&name);
     let mcap = dir.join("excitation.mcap");
     let mut logger = Proc::spawn(
@@ -256,24 +258,8 @@ fn the_real_programs_record_an_excitation_run_that_identifies_the_plant() {
         &["--out", mcap.to_str().unwrap(), "--prefix", &name],
         dir.join("logger.log"),
     );
-    let sim = Proc::spawn(
-        "balanced-sim",
-        &binary("balanced-sim"),
-        &["run", "--bus", &bus, "--config", sim_cfg.to_str().unwrap()],
-        dir.join("sim.log"),
-    );
-    let mut daemon = Proc::spawn(
-        "balanced",
-        &binary("balanced"),
-        &[
-            "run",
-            "--config",
-            daemon_cfg.to_str().unwrap(),
-            "--bus",
-            &bus,
-        ],
-        dir.join("daemon.log"),
-    );
+    let sim = spawn_sim(&dir, &bus, "config", &[], "sim.log");
+    let mut daemon = spawn_daemon(&dir, &bus, "daemon.log");
     std::thread::sleep(Duration::from_secs(66));
     daemon.signal(libc::SIGTERM);
     let stopped = daemon.wait(Duration::from_secs(10));

@@ -94,6 +94,19 @@ fn each_paper_case_replays_bit_for_bit_and_a_changed_gain_shows_where_it_acts() 
         assert_eq!(written.states.len() as u64, periods, "{case}");
         assert!(written.config.is_some());
         assert!(figure.is_file());
+
+        // An IMU mounted the other way round: the loop reads the recorded frames negated, so
+        // the replay parts from the recording before the robot is even armed.
+        if case == "line" {
+            assert!(text.contains("pitch_sign = 1"));
+            let flipped = dir.join("flipped.toml");
+            std::fs::write(&flipped, text.replace("pitch_sign = 1", "pitch_sign = -1")).unwrap();
+            let (code, json, stderr) = replay(&[&mcap, Path::new("--config"), &flipped]);
+            assert_eq!(code, 0, "{stderr}");
+            let d = &json["first_difference"];
+            let period = d["period"].as_u64().unwrap_or(u64::MAX);
+            assert!(period <= first_running_period(&mcap), "{json}");
+        }
     }
 }
 

@@ -121,7 +121,10 @@ fn a_sag_shorter_than_the_filter_does_not_stop_a_sustained_one_does_in_its_own_p
     let d = h.step(crossed + MS, &drives(crossed, 20.1, [40.0; 2]), true, false);
     assert_eq!(d.level, HealthLevel::Limp);
     assert_eq!(d.tracking_blocked, Some(Cause::LowBattery));
-    assert_eq!(d.gate.arm_refusal.map(|(c, _)| c), Some(Cause::LowBattery));
+    assert_eq!(
+        d.gate.arm_refusal.map(|r| r.cause()),
+        Some(Cause::LowBattery)
+    );
     assert!(d.gate.fault.is_none(), "limp keeps balancing");
 }
 
@@ -136,8 +139,9 @@ fn arming_is_refused_on_a_low_battery_but_only_waits_for_missing_telemetry() {
     assert!(!d.gate.ready, "but does not complete without it");
     assert_eq!(d.event, None, "no event for telemetry while not running");
     let d = feed(&mut h, 0, 3000, 20.0, false);
-    let (cause, why) = d.gate.arm_refusal.unwrap();
-    assert_eq!(cause, Cause::LowBattery);
+    let refusal = d.gate.arm_refusal.unwrap();
+    let why = refusal.describe();
+    assert_eq!(refusal.cause(), Cause::LowBattery);
     assert!(
         why.as_str().starts_with("arm refused: battery 3.3"),
         "{why}"
