@@ -35,6 +35,12 @@ forbid replay sim plant-sim demo rand_chacha rand_distr
 # Identification fits recordings; the simulator only makes its test data (a dev-dependency).
 forbid identify sim plant-sim daemon rand_chacha rand_distr
 
+# Zenoh (the network) is the tunnel's alone, and the tunnel reaches neither the loop nor the drives.
+for crate in control settings sim os ipc-types records figures drivers daemon plant-sim monitor replay identify demo bench; do
+    forbid "$crate" zenoh iceoryx2-link iceoryx2-link-tunnel iceoryx2-integrations-zenoh-link-carrier
+done
+forbid tunnel control settings drivers daemon sim plant-sim
+
 python3 deploy/check-workspace.py || fail=1
 
 echo "== cargo doc (warnings are errors)"

@@ -1,7 +1,8 @@
 //! `balanced-latency`: in one run on one machine, cyclictest's wake-up latency as the floor,
 //! then the daemon at the same rate, priority and CPU against `balanced-sim` over the shm bus,
-//! alone and with monitors and a logger attached; one table of min / p50 / p99 / p99.9 / max
-//! and the daemon/cyclictest ratios. A benchmark: it reports, it asserts nothing about time.
+//! alone and with monitors and a logger attached (and, with `--tunnel`, with `balanced-tunnel`
+//! bridging its telemetry to a second iceoryx2 domain); one table of min / p50 / p99 / p99.9 /
+//! max and the daemon/cyclictest ratios. A benchmark: it reports, it asserts nothing about time.
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -14,8 +15,10 @@ use bench::window::Agreement;
 use clap::Parser;
 use serde::Serialize;
 
-use runner::{daemon_run, DaemonRun, Harness};
+use remote::{Remote, TunnelReport};
+use runner::{daemon_run, Attach, DaemonRun, Harness};
 
+mod remote;
 mod runner;
 
 #[derive(Parser, Debug)]
@@ -74,6 +77,21 @@ pub(crate) struct Cli {
     /// Keep the scratch directory (configs, logs, the logger's MCAP) here instead of deleting it.
     #[arg(long)]
     keep: Option<PathBuf>,
+    /// Also measure, in each round, the daemon alone but for `balanced-tunnel` bridging its
+    /// telemetry over Zenoh (TLS, mutual TLS, user/password, loopback) to a second iceoryx2
+    /// domain, and how its state samples cross: latency and loss.
+    #[arg(long)]
+    tunnel: bool,
+    /// The tunnel's `--propagate-us` (both sides).
+    #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(100..=100_000))]
+    tunnel_propagate_us: u64,
+    /// The tunnel's `--discover-ms` (both sides).
+    #[arg(long, default_value_t = 200, value_parser = clap::value_parser!(u64).range(10..=10_000))]
+    tunnel_discover_ms: u64,
+    /// The shipped iceoryx2 and tunnel files: iceoryx2/iceoryx2.toml, tunnel/make-certs.sh,
+    /// tunnel/robot.json5, tunnel/viewer.json5 (deploy/ of this checkout by default).
+    #[arg(long)]
+    deploy_dir: Option<PathBuf>,
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -97,10 +115,14 @@ struct Pooled {
     missed: u64,
     periods: u64,
     agreements: Vec<Agreement>,
+    remote: Remote,
 }
 
 impl Pooled {
     fn add(&mut self, run: DaemonRun) {
+        if let Some(r) = run.remote {
+            self.remote.add(&r.crossing, r.stops);
+        }
         self.wake = self.wake.merged(&run.window.wake());
         self.compute = self.compute.merged(&run.window.compute());
         self.sense_to_act = self.sense_to_act.merged(&run.window.sense_to_act());
@@ -132,6 +154,9 @@ struct Report {
     loaded_skipped_deadlines: u64,
     agreements_alone: Vec<Agreement>,
     agreements_loaded: Vec<Agreement>,
+    /// With `--tunnel` only.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    tunnel: Option<TunnelReport>,
 }
 
 fn us(ns: u64) -> String {
@@ -156,6 +181,10 @@ fn main() -> Result<()> {
         .config_dir
         .clone()
         .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/config"));
+    let deploy = cli
+        .deploy_dir
+        .clone()
+        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy"));
     let scratch = match &cli.keep {
         Some(d) => d.clone(),
         None => std::env::temp_dir().join(format!("balanced-latency-{}", std::process::id())),
@@ -165,6 +194,7 @@ fn main() -> Result<()> {
         cli,
         bins,
         configs,
+        deploy,
         scratch,
     };
     let result = measure(&ctx);
@@ -188,6 +218,10 @@ fn measure(ctx: &Harness) -> Result<()> {
     let mut pm_qos = None;
     let mut alone = Pooled::default();
     let mut loaded = Pooled::default();
+    let mut tunnel = Pooled::default();
+    if cli.tunnel {
+        remote::preflight(ctx)?;
+    }
     for round in 0..cli.rounds {
         eprintln!(
             "round {}/{}: cyclictest {} s",
@@ -204,7 +238,7 @@ fn measure(ctx: &Harness) -> Result<()> {
             cli.rounds,
             cli.seconds
         );
-        alone.add(daemon_run(ctx, &format!("alone{round}"), 0)?);
+        alone.add(daemon_run(ctx, &format!("alone{round}"), Attach::Alone)?);
         eprintln!(
             "round {}/{}: daemon with {} monitors and a logger {} s",
             round + 1,
@@ -212,11 +246,28 @@ fn measure(ctx: &Harness) -> Result<()> {
             cli.monitors,
             cli.seconds
         );
-        loaded.add(daemon_run(ctx, &format!("loaded{round}"), cli.monitors)?);
+        loaded.add(daemon_run(
+            ctx,
+            &format!("loaded{round}"),
+            Attach::Clients(cli.monitors),
+        )?);
+        if cli.tunnel {
+            eprintln!(
+                "round {}/{}: daemon with the tunnel bridging {} s",
+                round + 1,
+                cli.rounds,
+                cli.seconds
+            );
+            tunnel.add(daemon_run(
+                ctx,
+                &format!("tunnel{round}"),
+                Attach::Tunnel(remote::port(round)),
+            )?);
+        }
     }
 
     let with = format!("+{} monitors, logger", cli.monitors);
-    let rows = vec![
+    let mut rows = vec![
         Row {
             name: "cyclictest wake-up".into(),
             summary: floor.summary(),
@@ -253,6 +304,28 @@ fn measure(ctx: &Harness) -> Result<()> {
             late: loaded.sense_to_act.count_above(period_ns),
         },
     ];
+    if cli.tunnel {
+        let crossing = &tunnel.remote.crossing;
+        for (name, d) in [
+            ("daemon wake-up +tunnel", &tunnel.wake),
+            ("daemon compute +tunnel", &tunnel.compute),
+            ("daemon sensor-to-actuation +tunnel", &tunnel.sense_to_act),
+            (
+                "remote state latency (robot subscriber → viewer subscriber)",
+                &crossing.near_to_far,
+            ),
+            (
+                "remote state latency (period start → viewer subscriber)",
+                &crossing.start_to_far,
+            ),
+        ] {
+            rows.push(Row {
+                name: name.into(),
+                summary: d.summary(),
+                late: d.count_above(period_ns),
+            });
+        }
+    }
 
     let mut out = String::new();
     writeln!(
@@ -282,6 +355,9 @@ fn measure(ctx: &Harness) -> Result<()> {
             cli.daemon_rt.join("; ")
         },
     )?;
+    if cli.tunnel {
+        writeln!(out, "{}", remote::describe(cli))?;
+    }
     writeln!(out)?;
     writeln!(
         out,
@@ -309,11 +385,15 @@ fn measure(ctx: &Harness) -> Result<()> {
     writeln!(out)?;
     writeln!(out, "| wake-up ratio | min | p50 | p99 | p99.9 | max |")?;
     writeln!(out, "|---|---:|---:|---:|---:|---:|")?;
-    for (name, x, y) in [
-        ("daemon / cyclictest", a, ct),
-        (&*format!("daemon {with} / cyclictest"), l, ct),
-        (&*format!("daemon {with} / daemon"), l, a),
-    ] {
+    let mut ratios = vec![
+        ("daemon / cyclictest".to_string(), a, ct),
+        (format!("daemon {with} / cyclictest"), l, ct),
+        (format!("daemon {with} / daemon"), l, a),
+    ];
+    if cli.tunnel {
+        ratios.push(("daemon +tunnel / daemon".into(), tunnel.wake.summary(), a));
+    }
+    for (name, x, y) in ratios {
         writeln!(
             out,
             "| {name} | {} | {} | {} | {} | {} |",
@@ -339,7 +419,17 @@ fn measure(ctx: &Harness) -> Result<()> {
         floor.len(),
         per_k(rows[0].late, floor.len() as u64),
     )?;
-    for (name, pooled) in [("alone", &alone), (&*with, &loaded)] {
+    if cli.tunnel {
+        writeln!(
+            out,
+            "skipped deadlines +tunnel: {} in {} periods ({:.2}/1000)",
+            tunnel.missed,
+            tunnel.periods,
+            per_k(tunnel.missed, tunnel.periods),
+        )?;
+        writeln!(out, "{}", tunnel.remote.loss_line())?;
+    }
+    for (name, pooled) in [("alone", &alone), (&*with, &loaded), ("+tunnel", &tunnel)] {
         for (i, ag) in pooled.agreements.iter().enumerate() {
             writeln!(
                 out,
@@ -364,6 +454,9 @@ fn measure(ctx: &Harness) -> Result<()> {
             rows,
             agreements_alone: alone.agreements,
             agreements_loaded: loaded.agreements,
+            tunnel: cli
+                .tunnel
+                .then(|| TunnelReport::new(ctx, tunnel.remote, tunnel.missed, tunnel.agreements)),
         };
         std::fs::write(path, serde_json::to_vec_pretty(&report)?)
             .with_context(|| format!("{}", path.display()))?;

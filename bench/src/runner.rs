@@ -1,6 +1,6 @@
 //! One measurement of the daemon: its configuration written from the templates, the simulator,
-//! the daemon and the attached clients started as child processes, the window of per-period
-//! samples taken while it runs, and every child stopped again.
+//! the daemon and the attached clients (or the tunnel) started as child processes, the window
+//! of per-period samples taken while it runs, and every child stopped again.
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -8,9 +8,11 @@ use std::process::{Child, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context, Result};
+use bench::crossing::{Crossing, Probe};
 use bench::window::{Agreement, Collector, Window};
 use drivers::BusSpec;
 
+use crate::remote::Bridge;
 use crate::Cli;
 
 /// A child whose stderr goes to a log file; killed on drop.
@@ -33,6 +35,18 @@ impl Proc {
         log: PathBuf,
         cpus: Option<&[usize]>,
     ) -> Result<Self> {
+        Self::spawn_with(name, exe, args, log, cpus, &[])
+    }
+
+    /// [`Proc::spawn_on`] with `env` added to (or replacing in) the inherited environment.
+    pub(crate) fn spawn_with(
+        name: &str,
+        exe: &Path,
+        args: &[&str],
+        log: PathBuf,
+        cpus: Option<&[usize]>,
+        env: &[(&str, &str)],
+    ) -> Result<Self> {
         let mut command = os::child::logged_command(exe, args, &log)
             .with_context(|| format!("{}", log.display()))?;
         if let Some(cpus) = cpus {
@@ -41,6 +55,7 @@ impl Proc {
         }
         let child = command
             .env("RUST_LOG", "info")
+            .envs(env.iter().copied())
             .stdin(Stdio::null())
             .spawn()
             .with_context(|| format!("starting {}", exe.display()))?;
@@ -77,22 +92,46 @@ pub(crate) struct Harness {
     pub(crate) cli: Cli,
     pub(crate) bins: PathBuf,
     pub(crate) configs: PathBuf,
+    /// The shipped iceoryx2 and tunnel files (deploy/).
+    pub(crate) deploy: PathBuf,
     pub(crate) scratch: PathBuf,
+}
+
+/// What runs beside the daemon and the simulator in a measurement.
+#[derive(Debug, Clone, Copy)]
+pub(crate) enum Attach {
+    Alone,
+    /// Monitors, and a logger when there is at least one.
+    Clients(usize),
+    /// Both sides of the tunnel, the robot's listening on this port, and a subscriber on each.
+    Tunnel(u16),
 }
 
 /// One daemon measurement.
 pub(crate) struct DaemonRun {
     pub(crate) window: Window,
     pub(crate) agreement: Agreement,
+    pub(crate) remote: Option<RemoteRun>,
 }
 
+/// What crossed the tunnel in the window of a measurement, and how its sides ended.
+pub(crate) struct RemoteRun {
+    pub(crate) crossing: Crossing,
+    pub(crate) stops: String,
+}
+
+/// Running periods left out at the start of every window.
+pub(crate) const WARMUP: Duration = Duration::from_secs(2);
+
 fn binary(ctx: &Harness, name: &str) -> Result<PathBuf> {
+    binary_of(ctx, name, "cargo build --release --workspace")
+}
+
+/// The executable `name` of the binaries' directory, or an error telling how to build it.
+pub(crate) fn binary_of(ctx: &Harness, name: &str, build: &str) -> Result<PathBuf> {
     let path = ctx.bins.join(name);
     if !path.is_file() {
-        bail!(
-            "{} is not built (cargo build --release --workspace)",
-            path.display()
-        );
+        bail!("{name} is not built: no {} ({build})", path.display());
     }
     Ok(path)
 }
@@ -129,7 +168,7 @@ fn replacing<'a>(
     }
 }
 
-pub(crate) fn daemon_run(ctx: &Harness, label: &str, clients: usize) -> Result<DaemonRun> {
+pub(crate) fn daemon_run(ctx: &Harness, label: &str, attach: Attach) -> Result<DaemonRun> {
     let cli = &ctx.cli;
     let prefix = format!("lat{}-{label}", std::process::id());
     let dir = ctx.scratch.join(label);
@@ -218,6 +257,10 @@ pub(crate) fn daemon_run(ctx: &Harness, label: &str, clients: usize) -> Result<D
     )?;
     let collector = Collector::start(&prefix, Duration::from_secs(15))
         .with_context(|| format!("daemon log:\n{}", daemon.log_tail()))?;
+    let clients = match attach {
+        Attach::Clients(n) => n,
+        Attach::Alone | Attach::Tunnel(_) => 0,
+    };
     let mut attached = Vec::new();
     for i in 0..clients {
         attached.push(Proc::spawn(
@@ -236,6 +279,24 @@ pub(crate) fn daemon_run(ctx: &Harness, label: &str, clients: usize) -> Result<D
             dir.join("logger.log"),
         )?);
     }
+    let mut bridge = match attach {
+        Attach::Tunnel(port) => Some(Bridge::start(ctx, &dir, &prefix, label, port)?),
+        Attach::Alone | Attach::Clients(_) => None,
+    };
+    // The subscribers poll every 50 µs: off the control thread's CPU.
+    let probe_cpus = Some(os::thread::cpus_except(cli.cpu)?).filter(|c| !c.is_empty());
+    let probe = match &bridge {
+        Some(b) => Some(
+            Probe::start(
+                &prefix,
+                &b.viewer_domain,
+                probe_cpus,
+                Duration::from_secs(15),
+            )
+            .with_context(|| format!("the subscribers on both sides{}", b.logs()))?,
+        ),
+        None => None,
+    };
     let deadline = Instant::now() + Duration::from_secs(15);
     while collector.running_periods() == 0 {
         if Instant::now() > deadline || !daemon.alive() {
@@ -246,18 +307,46 @@ pub(crate) fn daemon_run(ctx: &Harness, label: &str, clients: usize) -> Result<D
         }
         std::thread::sleep(Duration::from_millis(50));
     }
-    let warmup = Duration::from_secs(2);
+    // With the tunnel, the warm-up starts once a state sample has crossed it.
+    let mut bridged_after = 0;
+    if let (Some(b), Some(p)) = (&mut bridge, &probe) {
+        let deadline = Instant::now() + Duration::from_secs(30);
+        while p.far_received() == 0 {
+            b.check()?;
+            if Instant::now() > deadline {
+                bail!(
+                    "no state sample reached the viewer's domain through the tunnel within 30 s; {}",
+                    b.logs()
+                );
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        bridged_after = collector.running_periods();
+    }
+    let warmup = WARMUP;
     std::thread::sleep(warmup + Duration::from_secs(cli.seconds));
     for p in &mut attached {
         if !p.alive() {
             bail!("{} ended during the run:\n{}", p.name, p.log_tail());
         }
     }
+    if let Some(b) = &mut bridge {
+        b.check()?;
+    }
     // The collector stops before the daemon, so the window ends while it is still Running.
     let received = collector.finish()?;
+    // The window's last samples still have the tunnel to cross.
+    let arrivals = match probe {
+        Some(p) => {
+            std::thread::sleep(Duration::from_secs(1));
+            Some(p.finish()?)
+        }
+        None => None,
+    };
     for p in &mut attached {
         p.stop(Duration::from_secs(5));
     }
+    let stops = bridge.as_mut().map(Bridge::stop);
     let daemon_status = daemon.stop(Duration::from_secs(5));
     sim.stop(Duration::from_secs(5));
     if !daemon_status.is_some_and(|s| s.success()) {
@@ -266,9 +355,17 @@ pub(crate) fn daemon_run(ctx: &Harness, label: &str, clients: usize) -> Result<D
             daemon.log_tail()
         );
     }
-    let skip = (warmup.as_secs_f64() * f64::from(cli.rate_hz)) as usize;
+    let skip = bridged_after + (warmup.as_secs_f64() * f64::from(cli.rate_hz)) as usize;
     let window = Window::select(&received, skip)
         .with_context(|| format!("the daemon's log:\n{}", daemon.log_tail()))?;
     let agreement = window.agreement()?;
-    Ok(DaemonRun { window, agreement })
+    let remote = arrivals.zip(stops).map(|(arrivals, stops)| RemoteRun {
+        crossing: arrivals.crossing(window.start.cycles, window.end.cycles, window.end.period_ns),
+        stops,
+    });
+    Ok(DaemonRun {
+        window,
+        agreement,
+        remote,
+    })
 }

@@ -63,10 +63,21 @@ fn systemd_analyze(args: &[&str]) -> Output {
 /// test was built with (verify insists that the binary exists). Returns the success flag and the
 /// output lines that concern the unit.
 fn verify(unit_text: &str, tag: &str) -> (bool, Vec<String>) {
+    verify_unit("balanced.service", unit_text, tag)
+}
+
+/// [`verify`] for the unit `name`; every `/usr/local/bin/balanced…` program is pointed at
+/// `balanced` (verify checks only that it exists).
+fn verify_unit(name: &str, unit_text: &str, tag: &str) -> (bool, Vec<String>) {
     let dir = std::env::temp_dir().join(format!("balanced-unit-{tag}-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
-    let unit = dir.join("balanced.service");
-    let text = unit_text.replace("/usr/local/bin/balanced", env!("CARGO_BIN_EXE_balanced"));
+    let unit = dir.join(name);
+    let text = unit_text
+        .replace(
+            "/usr/local/bin/balanced-tunnel",
+            env!("CARGO_BIN_EXE_balanced"),
+        )
+        .replace("/usr/local/bin/balanced", env!("CARGO_BIN_EXE_balanced"));
     assert_ne!(
         text, unit_text,
         "ExecStart no longer names /usr/local/bin/balanced"
@@ -81,7 +92,7 @@ fn verify(unit_text: &str, tag: &str) -> (bool, Vec<String>) {
     );
     let about_unit = all
         .lines()
-        .filter(|l| l.contains("balanced.service") || l.contains(dir.to_str().unwrap()))
+        .filter(|l| l.contains(name) || l.contains(dir.to_str().unwrap()))
         .map(str::to_owned)
         .collect();
     (out.status.success(), about_unit)
@@ -429,4 +440,61 @@ fn operators_get_exactly_the_monitor_and_the_logger_as_the_service_user() {
             .any(|l| l.split_whitespace().take(2).eq(["g", "balanced-operators"])),
         "sysusers creates no balanced-operators group"
     );
+}
+
+#[test]
+fn the_tunnel_unit_verifies_and_stays_off_the_control_loop() {
+    let text = read("deploy/systemd/balanced-tunnel.service");
+    let (ok, warnings) = verify_unit("balanced-tunnel.service", &text, "tunnel");
+    assert!(
+        ok && warnings.is_empty(),
+        "systemd-analyze verify: {warnings:#?}"
+    );
+    let e = entries(&text);
+    let s = "Service";
+    let exec = one(&e, s, "ExecStart");
+    assert!(
+        exec.starts_with(
+            "/usr/local/bin/balanced-tunnel robot --zenoh /etc/balanced/tunnel/robot.json5"
+        ),
+        "{exec}"
+    );
+    assert!(
+        !exec.contains("--prefix") || exec.contains("--prefix balanced"),
+        "{exec}"
+    );
+    assert!(one(&e, s, "ExecStartPre").contains("balanced-tunnel check --role robot"));
+    // The daemon's user and iceoryx2 root, and not a single capability or real-time right.
+    let daemon = entries(&unit_text());
+    assert_eq!(one(&e, s, "User"), one(&daemon, s, "User"));
+    assert_eq!(one(&e, s, "Environment"), one(&daemon, s, "Environment"));
+    assert_eq!(one(&e, s, "CapabilityBoundingSet"), "");
+    assert_eq!(one(&e, s, "RestrictRealtime"), "yes");
+    assert_eq!(one(&e, s, "RemoveIPC"), "no");
+    // Off the RT thread's CPU of the shipped configuration.
+    let cfg =
+        daemon::config::DaemonConfig::load(&repo_file("deploy/config/balanced.toml")).unwrap();
+    let rt_cpu = cfg
+        .sections
+        .rt
+        .cpu
+        .expect("balanced.toml pins the RT thread");
+    let affinity = one(&e, s, "CPUAffinity");
+    assert_eq!(affinity, one(&daemon, s, "CPUAffinity"));
+    let cpus: Vec<usize> = affinity
+        .split([' ', ','])
+        .filter(|r| !r.is_empty())
+        .flat_map(|r| match r.split_once('-') {
+            Some((a, b)) => a.parse().unwrap()..=b.parse().unwrap(),
+            None => r.parse().unwrap()..=r.parse().unwrap(),
+        })
+        .collect();
+    assert!(
+        !cpus.contains(&rt_cpu),
+        "CPUAffinity={affinity} includes rt.cpu {rt_cpu}"
+    );
+    // Nothing reaches it from outside the private networks; no Requires= on the daemon.
+    assert_eq!(one(&e, s, "IPAddressDeny"), "any");
+    assert!(!one(&e, s, "IPAddressAllow").contains("any"));
+    assert!(values(&e, "Unit", "Requires").is_empty() && values(&e, "Unit", "BindsTo").is_empty());
 }

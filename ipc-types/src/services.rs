@@ -179,6 +179,12 @@ pub fn node(name: &str) -> Result<Node<Svc>, IpcError> {
 
 /// [`node`] without the cleanup of dead nodes, for a caller that counts what it cleans.
 pub fn node_without_cleanup(name: &str) -> Result<Node<Svc>, IpcError> {
+    node_of::<Svc>(name)
+}
+
+/// [`node_without_cleanup`] for another iceoryx2 service variant (iceoryx2's link tunnel
+/// runs on `ipc::Service`): the same root, the same checks.
+pub fn node_of<S: iceoryx2::service::Service>(name: &str) -> Result<Node<S>, IpcError> {
     let node_name = NodeName::new(name).map_err(|_| IpcError::InvalidName(name.to_string()))?;
     let root = IpcRoot::get()?;
     root.ensure()?;
@@ -187,7 +193,7 @@ pub fn node_without_cleanup(name: &str) -> Result<Node<Svc>, IpcError> {
         .config(root.iceoryx2())
         .name(&node_name)
         .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<Svc>()
+        .create::<S>()
         .map_err(|e| IpcError::Node {
             failure: e,
             root: root.describe(),

@@ -91,9 +91,21 @@ pub struct Proc {
 
 impl Proc {
     pub fn spawn(name: &'static str, exe: &Path, args: &[&str], log: PathBuf) -> Self {
+        Self::spawn_env(name, exe, args, log, &[])
+    }
+
+    /// [`Proc::spawn`] with `env` added to the inherited environment.
+    pub fn spawn_env(
+        name: &'static str,
+        exe: &Path,
+        args: &[&str],
+        log: PathBuf,
+        env: &[(&str, &str)],
+    ) -> Self {
         let child = os::child::logged_command(exe, args, &log)
             .unwrap_or_else(|e| panic!("{}: {e}", log.display()))
             .env("RUST_LOG", "info")
+            .envs(env.iter().copied())
             .spawn()
             .unwrap_or_else(|e| panic!("starting {}: {e}", exe.display()));
         Self { name, child, log }
