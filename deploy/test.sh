@@ -37,6 +37,14 @@ if ! python3 -c "import cantools" >/dev/null 2>&1; then
     python3 -m pip install --quiet --disable-pip-version-check "cantools>=39"
 fi
 
+# openssl makes the test CA and certificates of the remote-view tests (deploy/tunnel/make-certs.sh).
+if ! command -v openssl >/dev/null 2>&1; then
+    echo "== installing openssl (for the remote-view tests)"
+    export DEBIAN_FRONTEND=noninteractive
+    apt-get update -q >/dev/null
+    apt-get install -y -q --no-install-recommends openssl >/dev/null
+fi
+
 echo "== cargo fmt --check"
 cargo fmt --all -- --check
 

@@ -83,7 +83,7 @@ pub(crate) struct Cli {
     #[arg(long)]
     tunnel: bool,
     /// The tunnel's `--propagate-us` (both sides).
-    #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(100..=100_000))]
+    #[arg(long, default_value_t = 250, value_parser = clap::value_parser!(u64).range(100..=100_000))]
     tunnel_propagate_us: u64,
     /// The tunnel's `--discover-ms` (both sides).
     #[arg(long, default_value_t = 200, value_parser = clap::value_parser!(u64).range(10..=10_000))]

@@ -7,7 +7,6 @@
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
-use std::sync::Once;
 use std::time::{Duration, Instant};
 
 use e2e::*;
@@ -15,45 +14,101 @@ use iceoryx2::prelude::*;
 use ipc_types::root::{ConfigSource, IpcRoot, CONFIG_ENV};
 use ipc_types::{Mode, ServiceNames, StateSample, Topic};
 
-/// One iceoryx2 domain: its configuration file.
+/// One iceoryx2 domain: the test process's own (the robot: the collector records the daemon
+/// there, and the harness's daemon and simulator inherit it), or one of a configuration file
+/// of its own root and prefix (a laptop), whose shared memory is removed when it is dropped.
 struct Domain {
-    config: PathBuf,
+    config: Option<PathBuf>,
+    shm_prefix: String,
 }
 
 impl Domain {
+    fn robot() -> Self {
+        let root = IpcRoot::get().unwrap();
+        Self {
+            config: None,
+            shm_prefix: root.prefix().to_string(),
+        }
+    }
+
     fn new(dir: &Path, name: &str) -> Self {
         let root = dir.join(name).join("iox2");
         std::fs::create_dir_all(&root).unwrap();
         let config = dir.join(name).join("iceoryx2.toml");
+        let shm_prefix = format!("e{}{}_", std::process::id(), name.replace('-', ""));
         let text = std::fs::read_to_string(repo().join("deploy/iceoryx2/iceoryx2.toml")).unwrap();
         let text = text
             .replace("/run/balanced/iceoryx2/", &format!("{}/", root.display()))
             .replace(
                 "prefix = \"balanced_\"",
-                &format!("prefix = \"e{}{name}_\"", std::process::id()),
+                &format!("prefix = \"{shm_prefix}\""),
             );
         std::fs::write(&config, text).unwrap();
-        Self { config }
+        Self {
+            config: Some(config),
+            shm_prefix,
+        }
     }
 
-    fn env(&self) -> (&'static str, String) {
-        (CONFIG_ENV, self.config.display().to_string())
+    /// The environment a process of this domain needs.
+    fn env(&self) -> Vec<(&'static str, String)> {
+        self.config
+            .iter()
+            .map(|c| (CONFIG_ENV, c.display().to_string()))
+            .collect()
     }
 
-    fn root(&self) -> IpcRoot {
-        IpcRoot::from_file(&self.config, ConfigSource::Env(self.config.clone())).unwrap()
+    fn with_root<R>(&self, f: impl FnOnce(&IpcRoot) -> R) -> R {
+        match &self.config {
+            Some(c) => f(&IpcRoot::from_file(c, ConfigSource::Env(c.clone())).unwrap()),
+            None => f(IpcRoot::get().unwrap()),
+        }
     }
 
     /// Every service name in this domain.
     fn services(&self) -> Vec<String> {
-        let root = self.root();
-        let mut names = Vec::new();
-        ipc::Service::list(root.iceoryx2(), |s| {
-            names.push(s.static_details.name().to_string());
-            CallbackProgression::Continue
+        self.with_root(|root| {
+            let mut names = Vec::new();
+            ipc::Service::list(root.iceoryx2(), |s| {
+                names.push(s.static_details.name().to_string());
+                CallbackProgression::Continue
+            })
+            .unwrap();
+            names
         })
-        .unwrap();
-        names
+    }
+
+    /// A node in this domain, for the test itself.
+    fn node(&self) -> iceoryx2::node::Node<ipc_types::Svc> {
+        self.with_root(|root| {
+            NodeBuilder::new()
+                .config(root.iceoryx2())
+                .create::<ipc_types::Svc>()
+                .unwrap()
+        })
+    }
+}
+
+impl Drop for Domain {
+    fn drop(&mut self) {
+        // The laptop's processes are gone by now (declared after it, dropped before it); what a
+        // killed tunnel left in shared memory goes with the domain.
+        if self.config.is_none() {
+            return;
+        }
+        for entry in std::fs::read_dir("/dev/shm")
+            .into_iter()
+            .flatten()
+            .flatten()
+        {
+            if entry
+                .file_name()
+                .to_string_lossy()
+                .starts_with(&self.shm_prefix)
+            {
+                let _ = std::fs::remove_file(entry.path());
+            }
+        }
     }
 }
 
@@ -62,21 +117,6 @@ impl Domain {
 fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
     static LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
     LOCK.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
-}
-
-/// The robot's domain is this test process's own (its collector records the daemon there).
-fn robot_domain() -> &'static Domain {
-    static ONCE: Once = Once::new();
-    static mut DOMAIN: Option<Domain> = None;
-    ONCE.call_once(|| {
-        let dir = std::env::temp_dir().join(format!("balanced-e2e-{}-domains", std::process::id()));
-        let domain = Domain::new(&dir, "robot");
-        std::env::set_var(CONFIG_ENV, &domain.config);
-        // SAFETY: written once, before any reader (Once).
-        unsafe { DOMAIN = Some(domain) };
-    });
-    // SAFETY: initialised above and never written again.
-    unsafe { (*std::ptr::addr_of!(DOMAIN)).as_ref().unwrap() }
 }
 
 /// Certificates and the Zenoh configurations of both sides, from the shipped files.
@@ -165,8 +205,9 @@ impl Secure {
 }
 
 fn spawn_in(domain: &Domain, name: &'static str, exe: &str, args: &[&str], log: PathBuf) -> Proc {
-    let (k, v) = domain.env();
-    Proc::spawn_env(name, &binary(exe), args, log, &[(k, v.as_str())])
+    let env = domain.env();
+    let env: Vec<(&str, &str)> = env.iter().map(|(k, v)| (*k, v.as_str())).collect();
+    Proc::spawn_env(name, &binary(exe), args, log, &env)
 }
 
 fn tunnel(domain: &Domain, role: &str, zenoh: &Path, prefix: &str, log: PathBuf) -> Proc {
@@ -214,11 +255,7 @@ fn record(
 /// Waits up to `timeout` for a state sample of the daemon (not an injected one) to arrive in
 /// `domain`; how long that took.
 fn first_remote_state(domain: &Domain, prefix: &str, timeout: Duration) -> Option<Duration> {
-    let root = domain.root();
-    let node = NodeBuilder::new()
-        .config(root.iceoryx2())
-        .create::<ipc_types::Svc>()
-        .unwrap();
+    let node = domain.node();
     let names = ServiceNames::new(prefix).unwrap();
     let start = Instant::now();
     let mut subscriber = None;
@@ -254,7 +291,7 @@ fn port(offset: u16) -> u16 {
 #[test]
 fn the_laptop_records_the_robots_telemetry_and_nothing_else_crosses() {
     let _serial = one_at_a_time();
-    let robot = robot_domain();
+    let robot = Domain::robot();
     let system = System::start("remote-view", None, "circle", &[], &[]);
     let dir = &system.dir;
     let laptop = Domain::new(dir, "laptop");
@@ -267,7 +304,7 @@ fn the_laptop_records_the_robots_telemetry_and_nothing_else_crosses() {
     );
 
     let _robot_tunnel = tunnel(
-        robot,
+        &robot,
         "robot",
         &secure.robot,
         &system.name,
@@ -311,10 +348,9 @@ fn the_laptop_records_the_robots_telemetry_and_nothing_else_crosses() {
     assert!(!rec.loop_stats.is_empty() && !rec.health.is_empty());
 
     // The monitor attaches as it does on the robot.
-    let (k, v) = laptop.env();
     let out = Command::new(binary("balanced-monitor"))
         .args(["--prefix", &system.name, "--once"])
-        .env(k, v)
+        .envs(laptop.env())
         .output()
         .unwrap();
     let text = format!(
@@ -366,7 +402,7 @@ const INJECTED_SEQ: u64 = u64::MAX - 7;
 #[test]
 fn peers_without_credentials_get_nothing_and_nobody_writes_into_the_robot() {
     let _serial = one_at_a_time();
-    let robot = robot_domain();
+    let robot = Domain::robot();
     let system = System::start("remote-creds", None, "circle", &[], &[]);
     let dir = &system.dir;
     let secure = Secure::new(dir, port(1));
@@ -377,7 +413,7 @@ fn peers_without_credentials_get_nothing_and_nobody_writes_into_the_robot() {
         system.logs()
     );
     let _robot_tunnel = tunnel(
-        robot,
+        &robot,
         "robot",
         &secure.robot,
         &system.name,
@@ -436,11 +472,7 @@ fn peers_without_credentials_get_nothing_and_nobody_writes_into_the_robot() {
         "the good viewer sees nothing\n{}",
         viewer.log()
     );
-    let root = laptop.root();
-    let node = NodeBuilder::new()
-        .config(root.iceoryx2())
-        .create::<ipc_types::Svc>()
-        .unwrap();
+    let node = laptop.node();
     let names = ServiceNames::new(&system.name).unwrap();
     let service = ipc_types::services::open_topic::<StateSample>(&node, &names).unwrap();
     let publisher = service.publisher_builder().create().unwrap();
@@ -481,7 +513,7 @@ fn assert_running_throughout(states: &[StateSample], system: &System) {
 #[test]
 fn either_tunnel_restarts_and_the_view_resumes_without_touching_the_robot() {
     let _serial = one_at_a_time();
-    let robot = robot_domain();
+    let robot = Domain::robot();
     let system = System::start("remote-restart", None, "circle", &[], &[]);
     let dir = &system.dir;
     let laptop = Domain::new(dir, "laptop");
@@ -494,7 +526,7 @@ fn either_tunnel_restarts_and_the_view_resumes_without_touching_the_robot() {
     );
     let robot_tunnel = |n: u32| {
         tunnel(
-            robot,
+            &robot,
             "robot",
             &secure.robot,
             &system.name,
@@ -571,7 +603,7 @@ fn either_tunnel_restarts_and_the_view_resumes_without_touching_the_robot() {
 
 #[test]
 fn a_weakened_configuration_stops_the_tunnel_with_the_reason() {
-    let robot = robot_domain();
+    let robot = Domain::robot();
     let dir = scratch("remote-refused");
     let secure = Secure::new(&dir, port(3));
     let plain = Secure::write_as(
@@ -581,7 +613,7 @@ fn a_weakened_configuration_stops_the_tunnel_with_the_reason() {
         &secure.certs,
         &[("tls/0.0.0.0:7447", "tcp/127.0.0.1:7447".to_string())],
     );
-    let mut refused = tunnel(robot, "robot", &plain, "balanced", dir.join("plain.log"));
+    let mut refused = tunnel(&robot, "robot", &plain, "balanced", dir.join("plain.log"));
     let status = refused.wait(Duration::from_secs(10));
     assert_eq!(status.and_then(|s| s.code()), Some(1), "{}", refused.log());
     let log = refused.log();
@@ -590,7 +622,6 @@ fn a_weakened_configuration_stops_the_tunnel_with_the_reason() {
         "{log}"
     );
 
-    let (k, v) = robot.env();
     let out = Command::new(binary("balanced-tunnel"))
         .args([
             "check",
@@ -601,7 +632,7 @@ fn a_weakened_configuration_stops_the_tunnel_with_the_reason() {
             "--prefix",
             "r1",
         ])
-        .env(k, v)
+        .envs(robot.env())
         .output()
         .unwrap();
     let text = String::from_utf8_lossy(&out.stdout);

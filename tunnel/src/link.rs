@@ -5,7 +5,7 @@
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use iceoryx2::prelude::*;
+use iceoryx2::prelude::{ipc, ServiceName};
 use iceoryx2_integrations_zenoh_link_carrier::ZenohCarrier;
 use iceoryx2_link::Link;
 use iceoryx2_link_tunnel::Tunnel;
@@ -33,10 +33,6 @@ pub enum TunnelError {
     Ipc(#[from] IpcError),
     #[error("cannot open the Zenoh session: {0} (the endpoints, certificates and keys of the Zenoh configuration)")]
     Session(String),
-    #[error("cannot create the tunnel's wait set: {0}")]
-    WaitSet(String),
-    #[error("the tunnel's wait set failed: {0}")]
-    Wait(String),
 }
 
 /// A link on `root`'s iceoryx2 domain that bridges exactly the services in `allowed`.
@@ -63,66 +59,57 @@ pub struct RunReport {
 /// Moves samples until `stop` is set. Errors of one round (a service that went away while it
 /// was bridged, a peer that dropped) are counted and reported through `on_change`, not fatal:
 /// the next discovery opens what can be opened again.
+///
+/// A plain sleep between rounds, not an iceoryx2 wait set: the wait set's interval wakes on a
+/// millisecond timeout (`epoll_wait`), which made every `--propagate-us` below 1000 a 1 ms tick.
 pub fn run(
     link: &mut ZenohLink,
     timing: Timing,
     stop: &AtomicBool,
     mut on_change: impl FnMut(Change),
-) -> Result<RunReport, TunnelError> {
-    let waitset = WaitSetBuilder::new()
-        .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<ipc::Service>()
-        .map_err(|e| TunnelError::WaitSet(format!("{e:?}")))?;
-    let _tick = waitset
-        .attach_interval(timing.propagate)
-        .map_err(|e| TunnelError::WaitSet(format!("{e:?}")))?;
+) -> RunReport {
     let mut report = RunReport::default();
     let mut next_discovery = Instant::now();
     let mut bridging = false;
     let mut last_error: Option<String> = None;
-    waitset
-        .wait_and_process(|_| {
-            if stop.load(Ordering::Relaxed) {
-                return CallbackProgression::Stop;
-            }
-            let now = Instant::now();
-            if now >= next_discovery {
-                next_discovery = now + timing.discover;
-                report.discoveries += 1;
-                match link.discover() {
-                    Ok(()) => last_error = None,
-                    Err(e) => {
-                        report.failed_discoveries += 1;
-                        let text = format!("{e:?}");
-                        if last_error.as_deref() != Some(&text) {
-                            on_change(Change::DiscoveryFailed(text.clone()));
-                            last_error = Some(text);
-                        }
+    while !stop.load(Ordering::Relaxed) {
+        let now = Instant::now();
+        if now >= next_discovery {
+            next_discovery = now + timing.discover;
+            report.discoveries += 1;
+            match link.discover() {
+                Ok(()) => last_error = None,
+                Err(e) => {
+                    report.failed_discoveries += 1;
+                    let text = format!("{e:?}");
+                    if last_error.as_deref() != Some(&text) {
+                        on_change(Change::DiscoveryFailed(text.clone()));
+                        last_error = Some(text);
                     }
                 }
-                let now_bridging = !link.bridges().empty();
-                if now_bridging != bridging {
-                    bridging = now_bridging;
-                    on_change(if bridging {
-                        Change::Bridging
-                    } else {
-                        Change::Waiting
-                    });
-                }
             }
-            if let Err(e) = link.propagate() {
-                report.failed_propagations += 1;
-                if report.failed_propagations.is_power_of_two() {
-                    on_change(Change::PropagationFailed(
-                        format!("{e:?}"),
-                        report.failed_propagations,
-                    ));
-                }
+            let now_bridging = !link.bridges().empty();
+            if now_bridging != bridging {
+                bridging = now_bridging;
+                on_change(if bridging {
+                    Change::Bridging
+                } else {
+                    Change::Waiting
+                });
             }
-            CallbackProgression::Continue
-        })
-        .map_err(|e| TunnelError::Wait(format!("{e:?}")))?;
-    Ok(report)
+        }
+        if let Err(e) = link.propagate() {
+            report.failed_propagations += 1;
+            if report.failed_propagations.is_power_of_two() {
+                on_change(Change::PropagationFailed(
+                    format!("{e:?}"),
+                    report.failed_propagations,
+                ));
+            }
+        }
+        std::thread::sleep(timing.propagate);
+    }
+    report
 }
 
 /// A change worth a log line.

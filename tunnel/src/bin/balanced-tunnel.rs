@@ -38,7 +38,7 @@ struct Side {
     #[arg(long = "prefix", default_value = ipc_types::DEFAULT_PREFIX)]
     prefixes: Vec<String>,
     /// How often samples move, µs (the latency it adds is at most this).
-    #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(100..=100_000))]
+    #[arg(long, default_value_t = 250, value_parser = clap::value_parser!(u64).range(100..=100_000))]
     propagate_us: u64,
     /// How often the services on both sides are looked for, ms.
     #[arg(long, default_value_t = 200, value_parser = clap::value_parser!(u64).range(10..=10_000))]
@@ -144,7 +144,7 @@ fn real_main() -> Result<()> {
         Change::PropagationFailed(e, n) => {
             eprintln!("balanced-tunnel: moving samples failed ({n} rounds so far): {e}")
         }
-    })?;
+    });
     eprintln!(
         "balanced-tunnel: stopped ({} discoveries, {} failed; {} failed rounds)",
         report.discoveries, report.failed_discoveries, report.failed_propagations
