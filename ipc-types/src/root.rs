@@ -472,21 +472,23 @@ fn inspect(path: &Path) -> Result<std::fs::Metadata, RootError> {
 }
 
 fn read_limited(path: &Path) -> Result<String, RootError> {
-    let read_error = |source| RootError::ReadConfig {
-        path: path.to_path_buf(),
-        source,
-    };
-    let file = File::open(path).map_err(read_error)?;
-    let mut text = String::new();
-    file.take(MAX_CONFIG_BYTES + 1)
-        .read_to_string(&mut text)
-        .map_err(read_error)?;
-    if text.len() as u64 > MAX_CONFIG_BYTES {
-        return Err(RootError::ConfigTooLarge {
+    read_at_most(path, MAX_CONFIG_BYTES)
+        .map_err(|source| RootError::ReadConfig {
             path: path.to_path_buf(),
-        });
-    }
-    Ok(text)
+            source,
+        })?
+        .ok_or_else(|| RootError::ConfigTooLarge {
+            path: path.to_path_buf(),
+        })
+}
+
+/// The text of `path` when it is at most `max` bytes, `None` when it is longer (read no
+/// further than one byte past `max`): a configuration file that cannot fill memory.
+pub fn read_at_most(path: &Path, max: u64) -> std::io::Result<Option<String>> {
+    let file = File::open(path)?;
+    let mut text = String::new();
+    file.take(max + 1).read_to_string(&mut text)?;
+    Ok((text.len() as u64 <= max).then_some(text))
 }
 
 /// The first key of `given` (dotted) that `known` does not have.

@@ -288,20 +288,49 @@ fn port(offset: u16) -> u16 {
     20_000 + (std::process::id() % 20_000) as u16 + offset
 }
 
+/// A robot: the daemon and the simulator in this process's domain, Running, with the
+/// certificates and configurations of both sides and a collector of what the daemon publishes.
+struct Rig {
+    _serial: std::sync::MutexGuard<'static, ()>,
+    robot: Domain,
+    system: System,
+    secure: Secure,
+    collector: Collector,
+}
+
+impl Rig {
+    fn start(test: &str, port_offset: u16) -> Self {
+        let serial = one_at_a_time();
+        let robot = Domain::robot();
+        let system = System::start(test, None, "circle", &[], &[]);
+        let secure = Secure::new(&system.dir, port(port_offset));
+        let collector = Collector::start(&system.name, Duration::from_secs(15));
+        assert!(
+            collector.wait_for_mode(Mode::Running, Duration::from_secs(20)),
+            "{}",
+            system.logs()
+        );
+        Self {
+            _serial: serial,
+            robot,
+            system,
+            secure,
+            collector,
+        }
+    }
+}
+
 #[test]
 fn the_laptop_records_the_robots_telemetry_and_nothing_else_crosses() {
-    let _serial = one_at_a_time();
-    let robot = Domain::robot();
-    let system = System::start("remote-view", None, "circle", &[], &[]);
+    let Rig {
+        _serial,
+        robot,
+        system,
+        secure,
+        collector,
+    } = Rig::start("remote-view", 0);
     let dir = &system.dir;
     let laptop = Domain::new(dir, "laptop");
-    let secure = Secure::new(dir, port(0));
-    let collector = Collector::start(&system.name, Duration::from_secs(15));
-    assert!(
-        collector.wait_for_mode(Mode::Running, Duration::from_secs(20)),
-        "{}",
-        system.logs()
-    );
 
     let _robot_tunnel = tunnel(
         &robot,
@@ -401,17 +430,14 @@ const INJECTED_SEQ: u64 = u64::MAX - 7;
 
 #[test]
 fn peers_without_credentials_get_nothing_and_nobody_writes_into_the_robot() {
-    let _serial = one_at_a_time();
-    let robot = Domain::robot();
-    let system = System::start("remote-creds", None, "circle", &[], &[]);
+    let Rig {
+        _serial,
+        robot,
+        system,
+        secure,
+        collector,
+    } = Rig::start("remote-creds", 1);
     let dir = &system.dir;
-    let secure = Secure::new(dir, port(1));
-    let collector = Collector::start(&system.name, Duration::from_secs(15));
-    assert!(
-        collector.wait_for_mode(Mode::Running, Duration::from_secs(20)),
-        "{}",
-        system.logs()
-    );
     let _robot_tunnel = tunnel(
         &robot,
         "robot",
@@ -512,18 +538,15 @@ fn assert_running_throughout(states: &[StateSample], system: &System) {
 
 #[test]
 fn either_tunnel_restarts_and_the_view_resumes_without_touching_the_robot() {
-    let _serial = one_at_a_time();
-    let robot = Domain::robot();
-    let system = System::start("remote-restart", None, "circle", &[], &[]);
+    let Rig {
+        _serial,
+        robot,
+        system,
+        secure,
+        collector,
+    } = Rig::start("remote-restart", 2);
     let dir = &system.dir;
     let laptop = Domain::new(dir, "laptop");
-    let secure = Secure::new(dir, port(2));
-    let collector = Collector::start(&system.name, Duration::from_secs(15));
-    assert!(
-        collector.wait_for_mode(Mode::Running, Duration::from_secs(20)),
-        "{}",
-        system.logs()
-    );
     let robot_tunnel = |n: u32| {
         tunnel(
             &robot,

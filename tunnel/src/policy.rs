@@ -266,20 +266,12 @@ fn enforce(
 }
 
 fn read_limited(path: &Path) -> Result<String, PolicyError> {
-    use std::io::Read as _;
-    let read_error = |e: std::io::Error| PolicyError::Read {
-        path: path.to_path_buf(),
-        detail: e.to_string(),
-    };
-    let file = std::fs::File::open(path).map_err(read_error)?;
-    let mut text = String::new();
-    file.take(MAX_CONFIG_BYTES + 1)
-        .read_to_string(&mut text)
-        .map_err(read_error)?;
-    if text.len() as u64 > MAX_CONFIG_BYTES {
-        return Err(PolicyError::TooLarge {
+    ipc_types::root::read_at_most(path, MAX_CONFIG_BYTES)
+        .map_err(|e| PolicyError::Read {
             path: path.to_path_buf(),
-        });
-    }
-    Ok(text)
+            detail: e.to_string(),
+        })?
+        .ok_or_else(|| PolicyError::TooLarge {
+            path: path.to_path_buf(),
+        })
 }
