@@ -34,7 +34,7 @@ struct Side {
     /// The Zenoh configuration (JSON5): endpoints, certificates, keys (deploy/tunnel/).
     #[arg(long)]
     zenoh: PathBuf,
-    /// The daemon's service prefix ([ipc] prefix); once per robot on a viewer of a fleet.
+    /// The daemon's service prefix (`ipc.prefix` of its configuration); once per robot on a viewer of a fleet.
     #[arg(long = "prefix", default_value = ipc_types::DEFAULT_PREFIX)]
     prefixes: Vec<String>,
     /// How often samples move, µs (the latency it adds is at most this).
