@@ -669,3 +669,47 @@ fn a_weakened_configuration_stops_the_tunnel_with_the_reason() {
         "{text}"
     );
 }
+
+#[test]
+fn a_daemon_started_after_both_tunnels_gets_its_own_services() {
+    // Both tunnels first, the viewer offering its copies: the robot's tunnel must not mirror
+    // them (with iceoryx2's default sizes) before the daemon creates its services.
+    let _serial = one_at_a_time();
+    let robot = Domain::robot();
+    let test = "remote-order";
+    let prefix = unique(test);
+    let net = scratch("remote-order-net");
+    let laptop = Domain::new(&net, "laptop");
+    let secure = Secure::new(&net, port(4));
+    let _robot_tunnel = tunnel(
+        &robot,
+        "robot",
+        &secure.robot,
+        &prefix,
+        net.join("tunnel-robot.log"),
+    );
+    let viewer = tunnel(
+        &laptop,
+        "viewer",
+        &secure.viewer,
+        &prefix,
+        net.join("tunnel-viewer.log"),
+    );
+    std::thread::sleep(Duration::from_secs(3));
+    let names = ServiceNames::new(&prefix).unwrap();
+    let state = StateSample::service_name(&names);
+    assert!(
+        !robot.services().contains(&state),
+        "the robot's tunnel created {state} from the viewer's offer"
+    );
+
+    let system = System::start(test, None, "circle", &[], &[]);
+    let collector = Collector::start(&system.name, Duration::from_secs(15));
+    assert!(
+        collector.wait_for_mode(Mode::Running, Duration::from_secs(20)),
+        "{}",
+        system.logs()
+    );
+    let first = first_remote_state(&laptop, &prefix, Duration::from_secs(20));
+    assert!(first.is_some(), "nothing crossed\n{}", viewer.log());
+}

@@ -72,6 +72,7 @@ pub fn run(
     let mut next_discovery = Instant::now();
     let mut bridging = false;
     let mut last_error: Option<String> = None;
+    let mut failing_in_a_row: u64 = 0;
     while !stop.load(Ordering::Relaxed) {
         let now = Instant::now();
         if now >= next_discovery {
@@ -98,13 +99,18 @@ pub fn run(
                 });
             }
         }
-        if let Err(e) = link.propagate() {
-            report.failed_propagations += 1;
-            if report.failed_propagations.is_power_of_two() {
-                on_change(Change::PropagationFailed(
-                    format!("{e:?}"),
-                    report.failed_propagations,
-                ));
+        match link.propagate() {
+            Ok(()) => failing_in_a_row = 0,
+            Err(e) => {
+                report.failed_propagations += 1;
+                failing_in_a_row += 1;
+                // The first failure of a run, then 2, 4, 8, … of the same run.
+                if failing_in_a_row.is_power_of_two() {
+                    on_change(Change::PropagationFailed(
+                        format!("{e:?}"),
+                        failing_in_a_row,
+                    ));
+                }
             }
         }
         std::thread::sleep(timing.propagate);
@@ -120,6 +126,6 @@ pub enum Change {
     /// None is: the daemon (or the other side) is not there.
     Waiting,
     DiscoveryFailed(String),
-    /// The error and how many rounds failed so far (reported at 1, 2, 4, 8, …).
+    /// The error and how many rounds in a row failed (reported at 1, 2, 4, 8, …).
     PropagationFailed(String, u64),
 }

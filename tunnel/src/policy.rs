@@ -19,6 +19,17 @@ pub const PROTOCOLS: [&str; 2] = ["tls", "quic"];
 /// The password of the shipped viewer configuration, refused so that it is never used.
 pub const PLACEHOLDER_PASSWORD: &str = "CHANGE-ME";
 
+/// The keys that name a certificate, key or password file: each must be readable at start, so
+/// that a missing one stops the tunnel with its name instead of a session that never connects.
+const FILE_KEYS: [&str; 6] = [
+    "transport/link/tls/root_ca_certificate",
+    "transport/link/tls/listen_certificate",
+    "transport/link/tls/listen_private_key",
+    "transport/link/tls/connect_certificate",
+    "transport/link/tls/connect_private_key",
+    "transport/auth/usrpwd/dictionary_file",
+];
+
 /// Which side of the tunnel a process is.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum Role {
@@ -29,13 +40,18 @@ pub enum Role {
 }
 
 /// The robot's Zenoh access control: every sample or deletion arriving from a peer is dropped
-/// before it reaches the tunnel, so no peer can publish into the robot's services. Queries stay
-/// allowed (discovery), replies and the robot's own publications leave as usual.
+/// before it reaches the tunnel, so no peer can publish into the robot's services; and so are
+/// the peers' offers (liveliness tokens, their queryables and replies), so the robot's link
+/// never mirrors a viewer's service, which would create `state` and the rest with iceoryx2's
+/// default sizes whenever the daemon is not running and lock the daemon out of its own
+/// services. Queries and subscriptions from peers stay allowed: they are how the robot's offers
+/// and samples reach them.
 pub const ROBOT_ACCESS_CONTROL: &str = r#"{
     enabled: true,
     default_permission: "allow",
-    rules: [{ id: "nothing-in", messages: ["put", "delete"], flows: ["ingress"],
-              permission: "deny", key_exprs: ["**"] }],
+    rules: [{ id: "nothing-in",
+              messages: ["put", "delete", "liveliness_token", "declare_queryable", "reply"],
+              flows: ["ingress"], permission: "deny", key_exprs: ["**"] }],
     subjects: [{ id: "every-peer" }],
     policies: [{ rules: ["nothing-in"], subjects: ["every-peer"] }],
 }"#;
@@ -56,6 +72,13 @@ pub enum PolicyError {
         found: String,
         why: &'static str,
     },
+    #[error("the Zenoh configuration {}: `{key}` names {file}, which cannot be read: {detail}", path.display())]
+    Unreadable {
+        path: PathBuf,
+        key: &'static str,
+        file: String,
+        detail: String,
+    },
     #[error("the Zenoh configuration {}: cannot set `{key}`: {detail}", path.display())]
     Enforce {
         path: PathBuf,
@@ -72,6 +95,15 @@ pub fn load(path: &Path, role: Role) -> Result<zenoh::Config, PolicyError> {
 
 /// [`load`] on text already read; `path` names it in errors.
 pub fn parse(path: &Path, text: &str, role: Role) -> Result<zenoh::Config, PolicyError> {
+    // Before Zenoh reads it: an include would be read unbounded and unchecked.
+    if text.contains("__config__") {
+        return Err(PolicyError::Refused {
+            path: path.to_path_buf(),
+            key: "__config__",
+            found: "an included file".into(),
+            why: "the whole configuration must be in this one file, where it is checked",
+        });
+    }
     let mut config = zenoh::Config::from_json5(text).map_err(|e| PolicyError::Parse {
         path: path.to_path_buf(),
         detail: e.to_string(),
@@ -80,6 +112,8 @@ pub fn parse(path: &Path, text: &str, role: Role) -> Result<zenoh::Config, Polic
         path,
         config: &config,
     };
+    check.refuse_if("scouting/gossip/enabled", |v| v != &Value::Bool(false),
+        "gossip makes this side connect to whatever addresses its peers pass on; set it to false and name the peers in `listen`/`connect`")?;
     check.refuse_if("scouting/multicast/enabled", |v| v != &Value::Bool(false),
         "multicast scouting announces the robot to everything on the network and connects to whatever answers; set it to false and name the peers in `listen`/`connect`")?;
     check.refuse_if("adminspace/enabled", |v| v == &Value::Bool(true),
@@ -94,10 +128,22 @@ pub fn parse(path: &Path, text: &str, role: Role) -> Result<zenoh::Config, Polic
         ));
     }
     for endpoint in listen.iter().chain(&connect) {
+        let key = if listen.contains(endpoint) {
+            "listen/endpoints"
+        } else {
+            "connect/endpoints"
+        };
+        if endpoint.contains('#') {
+            return Err(check.refused(
+                key,
+                format!("{endpoint:?}"),
+                "settings after `#` override the TLS section for that endpoint (mutual TLS, the CA, name checks); put them in transport/link/tls",
+            ));
+        }
         let protocol = endpoint.split('/').next().unwrap_or_default();
         if !PROTOCOLS.contains(&protocol) {
             return Err(check.refused(
-                if listen.contains(endpoint) { "listen/endpoints" } else { "connect/endpoints" },
+                key,
                 format!("{endpoint:?}"),
                 "only tls/ and quic/ endpoints are allowed: anything else is unencrypted or unauthenticated",
             ));
@@ -154,6 +200,18 @@ pub fn parse(path: &Path, text: &str, role: Role) -> Result<zenoh::Config, Polic
         |v| v == &Value::String(PLACEHOLDER_PASSWORD.into()),
         "that is the shipped placeholder; put the password make-certs.sh wrote into users.txt",
     )?;
+    for key in FILE_KEYS {
+        if let Value::String(file) = check.value(key) {
+            if let Err(e) = std::fs::File::open(&file) {
+                return Err(PolicyError::Unreadable {
+                    path: path.to_path_buf(),
+                    key,
+                    file,
+                    detail: e.to_string(),
+                });
+            }
+        }
+    }
     if role == Role::Robot {
         check.refuse_if("access_control/enabled", |v| v == &Value::Bool(true),
             "the robot's access control is balanced-tunnel's own (nothing written in from peers); remove the section and narrow who connects with certificates and user/password")?;

@@ -6,11 +6,36 @@ use std::path::{Path, PathBuf};
 
 use tunnel::policy::{self, PolicyError, Role};
 
+/// Certificates made by the shipped script, once for all the tests of this file.
+fn certs() -> &'static Path {
+    static DIR: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
+    DIR.get_or_init(|| {
+        let dir =
+            std::env::temp_dir().join(format!("balanced-policy-certs-{}", std::process::id()));
+        let out = std::process::Command::new("bash")
+            .arg(deploy().join("make-certs.sh"))
+            .arg(&dir)
+            .output()
+            .expect("running make-certs.sh");
+        assert!(
+            out.status.success(),
+            "make-certs.sh: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        dir
+    })
+}
+
+fn deploy() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/tunnel")
+}
+
+/// A shipped file, its certificate paths pointed at [`certs`].
 fn shipped(file: &str) -> (PathBuf, String) {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../deploy/tunnel")
-        .join(file);
-    let text = std::fs::read_to_string(&path).unwrap();
+    let path = deploy().join(file);
+    let text = std::fs::read_to_string(&path)
+        .unwrap()
+        .replace("/etc/balanced/tunnel/", &format!("{}/", certs().display()));
     (path, text)
 }
 
@@ -107,12 +132,12 @@ fn weaker_authentication_is_refused() {
         ),
         ("enable_mtls: true,", "", "transport/link/tls/enable_mtls"),
         (
-            r#"root_ca_certificate: "/etc/balanced/tunnel/ca.pem","#,
+            &format!("root_ca_certificate: \"{}/ca.pem\",", certs().display()),
             "",
             "transport/link/tls/root_ca_certificate",
         ),
         (
-            r#"listen_certificate: "/etc/balanced/tunnel/robot.pem","#,
+            &format!("listen_certificate: \"{}/robot.pem\",", certs().display()),
             "",
             "transport/link/tls/listen_certificate",
         ),
@@ -143,7 +168,7 @@ fn weaker_authentication_is_refused() {
             "transport/link/tls/verify_name_on_connect",
         ),
         (
-            r#"connect_certificate: "/etc/balanced/tunnel/viewer.pem","#,
+            &format!("connect_certificate: \"{}/viewer.pem\",", certs().display()),
             "",
             "transport/link/tls/connect_certificate",
         ),
@@ -169,6 +194,7 @@ fn the_robot_keeps_its_own_access_control() {
         refused_key(&path, &text, Role::Robot),
         "access_control/enabled"
     );
+    let (path, text) = shipped("robot.json5");
     let text = edited(
         &text,
         "mode: \"peer\",",
@@ -193,4 +219,89 @@ fn unreadable_and_malformed_files_name_the_file() {
     assert!(matches!(e, PolicyError::Parse { .. }), "{e}");
     let e = policy::parse(missing, "{ no_such_key: 1 }", Role::Robot).unwrap_err();
     assert!(matches!(e, PolicyError::Parse { .. }), "{e}");
+}
+
+#[test]
+fn endpoint_settings_that_override_the_tls_section_are_refused() {
+    let (path, text) = shipped("robot.json5");
+    for suffix in ["#enable_mtls=false", "#root_ca_certificate_file=/tmp/x.pem"] {
+        let text = edited(
+            &text,
+            "tls/0.0.0.0:7447",
+            &format!("tls/0.0.0.0:7447{suffix}"),
+        );
+        assert_eq!(
+            refused_key(&path, &text, Role::Robot),
+            "listen/endpoints",
+            "{suffix}"
+        );
+    }
+    let (path, text) = viewer();
+    let text = edited(
+        &text,
+        "tls/robot.local:7447",
+        "tls/robot.local:7447#verify_name_on_connect=false",
+    );
+    assert_eq!(refused_key(&path, &text, Role::Viewer), "connect/endpoints");
+}
+
+#[test]
+fn gossip_and_included_files_are_refused() {
+    let (path, text) = shipped("robot.json5");
+    let gossip = edited(
+        &text,
+        "gossip: { enabled: false }",
+        "gossip: { enabled: true }",
+    );
+    assert_eq!(
+        refused_key(&path, &gossip, Role::Robot),
+        "scouting/gossip/enabled"
+    );
+    let left_out = edited(&text, ", gossip: { enabled: false }", "");
+    assert_eq!(
+        refused_key(&path, &left_out, Role::Robot),
+        "scouting/gossip/enabled"
+    );
+    let include = edited(
+        &text,
+        "mode: \"peer\",",
+        "mode: \"peer\", __config__: \"/etc/other.json5\",",
+    );
+    assert_eq!(refused_key(&path, &include, Role::Robot), "__config__");
+}
+
+#[test]
+fn a_certificate_that_cannot_be_read_is_named() {
+    let (path, text) = viewer();
+    let text = edited(&text, "viewer.pem", "missing.pem");
+    match policy::parse(&path, &text, Role::Viewer) {
+        Err(PolicyError::Unreadable { key, file, .. }) => {
+            assert_eq!(key, "transport/link/tls/connect_certificate");
+            assert!(file.ends_with("missing.pem"), "{file}");
+        }
+        other => panic!("{other:?}"),
+    }
+}
+
+#[test]
+fn the_robot_takes_in_neither_samples_nor_offers() {
+    let (path, text) = shipped("robot.json5");
+    let robot = policy::parse(&path, &text, Role::Robot).unwrap();
+    let rules = robot.get_json("access_control/rules").unwrap();
+    for message in [
+        "put",
+        "delete",
+        "liveliness_token",
+        "declare_queryable",
+        "reply",
+    ] {
+        assert!(
+            rules.contains(&format!("\"{message}\"")),
+            "{message} not denied: {rules}"
+        );
+    }
+    // What the robot's offers and samples need from peers stays allowed.
+    for message in ["\"query\"", "declare_subscriber"] {
+        assert!(!rules.contains(message), "{message} denied: {rules}");
+    }
 }

@@ -138,11 +138,11 @@ fn real_main() -> Result<()> {
     let report = link::run(&mut link, timing, &stop, |change| match change {
         Change::Bridging => eprintln!("balanced-tunnel: bridging"),
         Change::Waiting => {
-            eprintln!("balanced-tunnel: no service to bridge yet (is the daemon running?)")
+            eprintln!("balanced-tunnel: no service to bridge yet: the daemon's services do not exist here (is it running?)")
         }
         Change::DiscoveryFailed(e) => eprintln!("balanced-tunnel: discovery failed: {e}"),
         Change::PropagationFailed(e, n) => {
-            eprintln!("balanced-tunnel: moving samples failed ({n} rounds so far): {e}")
+            eprintln!("balanced-tunnel: moving samples failed ({n} rounds in a row): {e}")
         }
     });
     eprintln!(
