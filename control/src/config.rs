@@ -40,11 +40,49 @@ impl Surface {
     }
 }
 
+/// The disturbance observer of the controller.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ObserverKind {
+    /// The paper's nonlinear disturbance observer (23), gains `l1`, `l2`.
+    Ndo,
+    /// The GPI observer of docs/compensated-surface.md §3 (D, Ḋ, D̈), gain `gpi_bandwidth_rad_s`.
+    Gpi,
+}
+
+impl ObserverKind {
+    pub fn name(self) -> &'static str {
+        match self {
+            ObserverKind::Ndo => "ndo",
+            ObserverKind::Gpi => "gpi",
+        }
+    }
+}
+
 /// Default bound on |θ*| of the compensated surface, rad (docs/compensated-surface.md §5).
 pub const THETA_STAR_MAX_RAD: f64 = 0.25;
 
+/// Default pole of the GPI observer, rad/s (docs/compensated-surface.md §3).
+pub const GPI_BANDWIDTH_RAD_S: f64 = 10.0;
+
+/// Default lean the compensated surface spends on a speed error at most, rad
+/// (docs/compensated-surface.md §5).
+pub const CATCH_UP_LEAN_MAX_RAD: f64 = 0.08;
+
+/// Largest GPI pole × control period accepted: forward Euler puts the observer's poles at
+/// z = 1 − p·h, which below it stand for continuous poles within 3 % of −p.
+pub const GPI_BANDWIDTH_PERIOD_MAX: f64 = 0.05;
+
 fn default_theta_star_max() -> f64 {
     THETA_STAR_MAX_RAD
+}
+
+fn default_gpi_bandwidth() -> f64 {
+    GPI_BANDWIDTH_RAD_S
+}
+
+fn default_catch_up_lean_max() -> f64 {
+    CATCH_UP_LEAN_MAX_RAD
 }
 
 /// Gains of the velocity law (17), the observer (23) and the sliding-mode laws (33), (39).
@@ -83,9 +121,28 @@ pub struct Gains {
     /// Bound on |θ*| of the compensated surface, rad (ignored by `paper`).
     #[serde(default = "default_theta_star_max")]
     pub theta_star_max_rad: f64,
+    /// Disturbance observer; absent = `ndo` with the paper's surface, `gpi` with the
+    /// compensated one ([`Gains::observer_kind`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub observer: Option<ObserverKind>,
+    /// Pole p of the GPI observer, rad/s (ignored by `ndo`).
+    #[serde(default = "default_gpi_bandwidth")]
+    pub gpi_bandwidth_rad_s: f64,
+    /// Lean the compensated surface spends on a speed error at most, rad: the speed error in σ
+    /// saturates smoothly at λ2λ3 times this (ignored by `paper`).
+    #[serde(default = "default_catch_up_lean_max")]
+    pub catch_up_lean_max_rad: f64,
 }
 
 impl Gains {
+    /// The observer the controller runs: `observer`, or the surface's default.
+    pub fn observer_kind(&self) -> ObserverKind {
+        self.observer.unwrap_or(match self.surface {
+            Surface::Paper => ObserverKind::Ndo,
+            Surface::Compensated => ObserverKind::Gpi,
+        })
+    }
+
     pub fn validate(&self, section: &str) -> Result<(), Invalid> {
         let scalars = [
             ("lambda1", self.lambda1),
@@ -99,6 +156,8 @@ impl Gains {
             ("k4", self.k4),
             ("boundary_layer", self.boundary_layer),
             ("theta_star_max_rad", self.theta_star_max_rad),
+            ("gpi_bandwidth_rad_s", self.gpi_bandwidth_rad_s),
+            ("catch_up_lean_max_rad", self.catch_up_lean_max_rad),
         ];
         for (name, value) in scalars {
             positive(section, name, value)?;
@@ -175,6 +234,31 @@ impl ControlConfig {
                 format!(
                     "must be below limits.tilt_rad = {} (got {})",
                     limits.tilt_rad, gains.theta_star_max_rad
+                ),
+            ));
+        }
+        if gains.catch_up_lean_max_rad >= limits.tilt_rad {
+            return Err(invalid(
+                "controller",
+                "catch_up_lean_max_rad",
+                format!(
+                    "must be below limits.tilt_rad = {} (got {})",
+                    limits.tilt_rad, gains.catch_up_lean_max_rad
+                ),
+            ));
+        }
+        // Forward Euler of the GPI observer at one period (docs/compensated-surface.md §3).
+        let p_h = gains.gpi_bandwidth_rad_s / rate_hz;
+        if gains.observer_kind() == ObserverKind::Gpi && p_h > GPI_BANDWIDTH_PERIOD_MAX {
+            return Err(invalid(
+                "controller",
+                "gpi_bandwidth_rad_s",
+                format!(
+                    "must be at most {} × rate_hz = {} rad/s at {} Hz (got {})",
+                    GPI_BANDWIDTH_PERIOD_MAX,
+                    GPI_BANDWIDTH_PERIOD_MAX * rate_hz,
+                    rate_hz,
+                    gains.gpi_bandwidth_rad_s
                 ),
             ));
         }

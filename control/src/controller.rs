@@ -1,15 +1,16 @@
 //! One control period of the paper's scheme: pose errors (7) → velocity law (17) → observer (23)
 //! → sliding-mode torques (33), (39) → torque split and limits. Allocation-free. The pitch
 //! channel slides on the paper's surface (31) or on the compensated surface of
-//! docs/compensated-surface.md.
+//! docs/compensated-surface.md; the observer is (23) or the GPI observer of that page.
 
 use crate::compensated::equilibrium_pitch;
 use crate::config::{ControlConfig, Gains, Limits, Surface};
 use crate::kinematics::{pose_error, velocity_law, Pose, PoseError, RefSample, VelocityCommand};
 use crate::model::{Dynamics, Model, Torques};
-use crate::observer::{Estimate, Observer};
+use crate::observer::{DisturbanceObserver, Estimate};
 use crate::smc::{
-    c_delta, c_theta, chi, chi_compensated, s_yaw, sigma, sigma_compensated, switch, WheelTorques,
+    c_delta, c_theta, c_theta_compensated, chi, chi_compensated, s_yaw, shaped_speed_error, sigma,
+    sigma_compensated, switch, WheelTorques,
 };
 
 /// What the controller measures each period.
@@ -45,7 +46,7 @@ pub struct ControlOutput {
     pub sigma: f64,
     /// θ* of the compensated surface (0 with the paper's).
     pub theta_star: f64,
-    /// The feed-forward θ̇* in χ (0 with the paper's surface).
+    /// θ̇* of the compensated surface, in σ and χ (0 with the paper's).
     pub theta_star_dot: f64,
     /// s of (37).
     pub s: f64,
@@ -87,7 +88,7 @@ pub struct Controller {
     h: f64,
     /// Smoothing factor of the v̇_c low-pass (1 = unfiltered).
     vc_dot_alpha: f64,
-    observer: Observer,
+    observer: DisturbanceObserver,
     /// False runs (33), (39) with D̂ = 0: the sliding-mode law alone, for comparison.
     observer_enabled: bool,
     vc_prev: Option<f64>,
@@ -111,7 +112,12 @@ impl Controller {
             limits,
             h: period_s,
             vc_dot_alpha,
-            observer: Observer::new(gains.l1, gains.l2),
+            observer: DisturbanceObserver::new(
+                gains.observer_kind(),
+                gains.l1,
+                gains.l2,
+                gains.gpi_bandwidth_rad_s,
+            ),
             observer_enabled: true,
             vc_prev: None,
             vc_dot: 0.0,
@@ -189,19 +195,18 @@ impl Controller {
             Estimate::default()
         };
 
-        let (sigma, chi, theta_star, theta_star_dot) = match g.surface {
-            Surface::Paper => (
-                sigma(m.v, command.v_c, m.theta, m.theta_dot, g.lambda2, g.lambda3),
-                chi(&dyn_, vc_dot, m.theta_dot, g.lambda2, g.lambda3),
-                0.0,
-                0.0,
-            ),
+        let (sigma, c_th, theta_star, theta_star_dot) = match g.surface {
+            Surface::Paper => {
+                let sigma = sigma(m.v, command.v_c, m.theta, m.theta_dot, g.lambda2, g.lambda3);
+                let chi = chi(&dyn_, vc_dot, m.theta_dot, g.lambda2, g.lambda3);
+                let sw = switch(g.switching, sigma, g.boundary_layer);
+                let c_th = c_theta(&dyn_, sigma, sw, chi, estimate.d_hat, g);
+                (sigma, c_th, 0.0, 0.0)
+            }
             Surface::Compensated => {
-                compensated_terms(&self.model, g, m, command.v_c, vc_dot, &dyn_, &estimate)
+                compensated_torque(&self.model, g, m, command.v_c, vc_dot, &dyn_, &estimate)
             }
         };
-        let sw_sigma = switch(g.switching, sigma, g.boundary_layer);
-        let c_th = c_theta(&dyn_, sigma, sw_sigma, chi, estimate.d_hat, g);
 
         let s = s_yaw(m.omega, command.omega_c);
         let sw_s = switch(g.switching, s, g.boundary_layer);
@@ -219,8 +224,12 @@ impl Controller {
         let wheels = WheelTorques::split_within(c_th, c_de, self.torque_scale.map(|k| k * limit));
         let applied = wheels.applied();
         if self.observer_enabled {
-            self.observer
-                .advance(dyn_.accelerations(applied, [0.0; 3]), &estimate, self.h);
+            self.observer.advance(
+                dyn_.accelerations(applied, [0.0; 3]),
+                x2,
+                &estimate,
+                self.h,
+            );
         }
 
         ControlOutput {
@@ -242,10 +251,10 @@ impl Controller {
     }
 }
 
-/// σ, χ, θ* and θ̇*_ff of the compensated surface (docs/compensated-surface.md (E5)–(E9)). Kept
+/// σ, Cθ, θ* and θ̇* of the compensated surface (docs/compensated-surface.md (E5)–(E10)). Kept
 /// out of line so that the paper's path through `step` compiles as it did without it.
 #[inline(never)]
-fn compensated_terms(
+fn compensated_torque(
     model: &Model,
     g: &Gains,
     m: &Measurement,
@@ -255,35 +264,35 @@ fn compensated_terms(
     estimate: &Estimate,
 ) -> (f64, f64, f64, f64) {
     // θ* from D̂ alone (a = 0, not v̇_c): the observer's error does not depend on the control, so
-    // θ* is exogenous to the loop, and a jump of the reference does not move it (docs §3).
-    let eq = equilibrium_pitch(
-        model,
-        estimate.d_hat[0],
-        estimate.d_hat[1],
-        0.0,
-        g.theta_star_max_rad,
-    );
-    // θ̇* from the observer's own estimate of Ḋ: no differentiation (docs §4).
-    let theta_star_dot = eq.rate(estimate.d_dot_hat[0], estimate.d_dot_hat[1], 0.0);
-    (
-        sigma_compensated(
-            m.v,
-            v_c,
-            m.theta,
-            m.theta_dot,
-            eq.theta_star,
-            g.lambda2,
-            g.lambda3,
-        ),
-        chi_compensated(
-            dyn_,
-            vc_dot,
-            m.theta_dot,
-            theta_star_dot,
-            g.lambda2,
-            g.lambda3,
-        ),
+    // θ* is exogenous to the loop, and a jump of the reference does not move it (docs §4).
+    let [d1, d2, _] = estimate.d_hat;
+    let eq = equilibrium_pitch(model, d1, d2, 0.0, g.theta_star_max_rad);
+    // Its rates from the observer's estimates of Ḋ and D̈: no differentiation (docs §4).
+    let [d1_dot, d2_dot, _] = estimate.d_dot_hat;
+    let [d1_ddot, d2_ddot, _] = estimate.d_ddot_hat;
+    let theta_star_dot = eq.rate(d1_dot, d2_dot, 0.0);
+    let theta_star_ddot = eq.rate(d1_ddot, d2_ddot, 0.0);
+    let (speed_term, w) =
+        shaped_speed_error(m.v, v_c, g.catch_up_lean_max_rad, g.lambda2, g.lambda3);
+    let sigma = sigma_compensated(
+        speed_term,
+        m.theta,
+        m.theta_dot,
         eq.theta_star,
         theta_star_dot,
-    )
+        g.lambda2,
+        g.lambda3,
+    );
+    let chi = chi_compensated(
+        dyn_,
+        w,
+        vc_dot,
+        m.theta_dot,
+        [theta_star_dot, theta_star_ddot],
+        g.lambda2,
+        g.lambda3,
+    );
+    let sw = switch(g.switching, sigma, g.boundary_layer);
+    let c_th = c_theta_compensated(dyn_, w, sigma, sw, chi, estimate.d_hat, g);
+    (sigma, c_th, eq.theta_star, theta_star_dot)
 }

@@ -25,7 +25,7 @@ pub mod reference;
 pub mod smc;
 pub mod validation;
 
-pub use config::{ControlConfig, Gains, Limits, Surface, Switching};
+pub use config::{ControlConfig, Gains, Limits, ObserverKind, Surface, Switching};
 pub use controller::{ControlOutput, Controller, Measurement};
 pub use excitation::{Excitation, ExcitationError, ExcitationSpec};
 pub use kinematics::{Pose, PoseError, RefSample};

@@ -3,7 +3,10 @@
 //! literals are those of `deploy/config/paper.toml` and `deploy/config/robot.toml`, so the two
 //! give the same f64 values (the `settings` crate's tests hold the shipped files to them).
 
-use crate::config::{ControlConfig, Gains, Limits, Surface, Switching, THETA_STAR_MAX_RAD};
+use crate::config::{
+    ControlConfig, Gains, Limits, Surface, Switching, CATCH_UP_LEAN_MAX_RAD, GPI_BANDWIDTH_RAD_S,
+    THETA_STAR_MAX_RAD,
+};
 use crate::params::RobotParams;
 
 /// The robot parameters of `deploy/config/robot.toml`: Table I of the paper lost its numbers,
@@ -41,6 +44,9 @@ pub const GAINS: Gains = Gains {
     vc_dot_cutoff_hz: None,
     surface: Surface::Paper,
     theta_star_max_rad: THETA_STAR_MAX_RAD,
+    observer: None,
+    gpi_bandwidth_rad_s: GPI_BANDWIDTH_RAD_S,
+    catch_up_lean_max_rad: CATCH_UP_LEAN_MAX_RAD,
 };
 
 /// The torque and tilt limits of `deploy/config/paper.toml`.

@@ -32,31 +32,67 @@ pub fn chi(dyn_: &Dynamics, vc_dot: f64, theta_dot: f64, lambda2: f64, lambda3: 
     -dyn_.f1 - lambda3 * dyn_.f2 + vc_dot - lambda2 * lambda3 * theta_dot
 }
 
-/// σ of the compensated surface (docs/compensated-surface.md (E7)):
-/// (ẋ − v_c) + λ3(θ̇ + λ2(θ − θ*)).
-pub fn sigma_compensated(
+/// The speed term of the compensated surface and its slope (docs/compensated-surface.md (E7)):
+/// E·tanh((ẋ − v_c)/E) and w = 1 − tanh²((ẋ − v_c)/E), with E = λ2λ3·`catch_up_lean_max`, so
+/// that on σ = 0 the lean spent on a speed error stays within ±`catch_up_lean_max`.
+pub fn shaped_speed_error(
     v: f64,
     v_c: f64,
+    catch_up_lean_max: f64,
+    lambda2: f64,
+    lambda3: f64,
+) -> (f64, f64) {
+    let e_max = lambda2 * lambda3 * catch_up_lean_max;
+    let t = ((v - v_c) / e_max).tanh();
+    (e_max * t, 1.0 - t * t)
+}
+
+/// σ of the compensated surface (docs/compensated-surface.md (E7)):
+/// E·tanh((ẋ − v_c)/E) + λ3((θ̇ − θ̇*) + λ2(θ − θ*)), the speed term from [`shaped_speed_error`].
+pub fn sigma_compensated(
+    speed_term: f64,
     theta: f64,
     theta_dot: f64,
     theta_star: f64,
-    lambda2: f64,
-    lambda3: f64,
-) -> f64 {
-    (v - v_c) + lambda3 * (theta_dot + lambda2 * (theta - theta_star))
-}
-
-/// χ of the compensated surface (docs/compensated-surface.md (E9)): χ of (33) + λ2λ3·θ̇*,
-/// with θ̇* the feed-forward of dθ*/dt (0 to leave it out).
-pub fn chi_compensated(
-    dyn_: &Dynamics,
-    vc_dot: f64,
-    theta_dot: f64,
     theta_star_dot: f64,
     lambda2: f64,
     lambda3: f64,
 ) -> f64 {
-    chi(dyn_, vc_dot, theta_dot, lambda2, lambda3) + lambda2 * lambda3 * theta_star_dot
+    speed_term + lambda3 * ((theta_dot - theta_star_dot) + lambda2 * (theta - theta_star))
+}
+
+/// χ of the compensated surface (docs/compensated-surface.md (E9)):
+/// −w·f1 − λ3f2 + w·v̇_c − λ2λ3θ̇ + λ2λ3θ̇* + λ3θ̈*, with w the slope of the speed term and θ̇*,
+/// θ̈* the feed-forward rates of θ*. With w = 1 and θ̈* = 0 it is χ of (33) + λ2λ3θ̇*.
+pub fn chi_compensated(
+    dyn_: &Dynamics,
+    w: f64,
+    vc_dot: f64,
+    theta_dot: f64,
+    theta_star_rates: [f64; 2],
+    lambda2: f64,
+    lambda3: f64,
+) -> f64 {
+    let [theta_star_dot, theta_star_ddot] = theta_star_rates;
+    -w * dyn_.f1 - lambda3 * dyn_.f2 + w * vc_dot - lambda2 * lambda3 * theta_dot
+        + lambda2 * lambda3 * theta_star_dot
+        + lambda3 * theta_star_ddot
+}
+
+/// Cθ on the compensated surface (docs/compensated-surface.md (E10)):
+/// (−k1σ − k2·sw(σ) + χ − w·d̂1 − λ3d̂2) / (w·g11 + λ3g21); with w = 1 it is (33).
+pub fn c_theta_compensated(
+    dyn_: &Dynamics,
+    w: f64,
+    sigma: f64,
+    sw: f64,
+    chi: f64,
+    d_hat: [f64; 3],
+    gains: &Gains,
+) -> f64 {
+    let (k1, k2, lambda3) = (gains.k1, gains.k2, gains.lambda3);
+    (-k1 * sigma - k2 * sw + chi - w * d_hat[0] - lambda3 * d_hat[1])
+        / (w * dyn_.g11 + lambda3 * dyn_.g21)
 }
 
 /// χ as the paper prints it, kept to show that it breaks (34) (the paper's claims are checked

@@ -4,7 +4,9 @@
 
 use control::compensated::{equilibrium_pitch, EquilibriumEquation};
 use control::model::Dynamics;
-use control::smc::{c_theta, chi_compensated, sigma_compensated, switch};
+use control::smc::{
+    c_theta_compensated, chi_compensated, shaped_speed_error, sigma_compensated, switch,
+};
 use control::{paper_defaults, Model, PlantState, Torques};
 use rand::{rngs::StdRng, Rng, SeedableRng};
 
@@ -142,6 +144,7 @@ fn modified_chi_gives_the_sliding_dynamics_e10() {
     let g = cfg.gains;
     let model = Model::new(cfg.robot);
     let mut rng = StdRng::seed_from_u64(13);
+    let mut shaped = 0;
     for _ in 0..1000 {
         let (v, theta, theta_dot) = (
             rng.random_range(-1.0..1.0),
@@ -159,27 +162,42 @@ fn modified_chi_gives_the_sliding_dynamics_e10() {
             rng.random_range(-1.0..1.0),
             0.0,
         ];
-        // θ* and its true rate, and the feed-forward the controller supplies (0 half the time).
+        // θ* with its true rate; q, the θ̇* the controller puts in σ, with its true rate; and the
+        // feed-forwards the controller supplies (q itself, and a θ̈*, zero half the time).
         let theta_star = rng.random_range(-0.25..0.25);
         let theta_star_dot = rng.random_range(-1.0..1.0);
-        let theta_star_dot_ff = if rng.random_bool(0.5) {
-            rng.random_range(-1.0..1.0)
+        let q = rng.random_range(-1.0..1.0);
+        let q_dot = rng.random_range(-2.0..2.0);
+        let theta_star_ddot_ff = if rng.random_bool(0.5) {
+            rng.random_range(-2.0..2.0)
         } else {
             0.0
         };
 
         let dyn_ = model.dynamics(theta, theta_dot);
-        let sig = sigma_compensated(v, v_c, theta, theta_dot, theta_star, g.lambda2, g.lambda3);
+        let (speed, w) =
+            shaped_speed_error(v, v_c, g.catch_up_lean_max_rad, g.lambda2, g.lambda3);
+        shaped += usize::from(w < 0.5);
+        let sig = sigma_compensated(
+            speed,
+            theta,
+            theta_dot,
+            theta_star,
+            q,
+            g.lambda2,
+            g.lambda3,
+        );
         let chi = chi_compensated(
             &dyn_,
+            w,
             vc_dot,
             theta_dot,
-            theta_star_dot_ff,
+            [q, theta_star_ddot_ff],
             g.lambda2,
             g.lambda3,
         );
         let sw = switch(g.switching, sig, g.boundary_layer);
-        let c = c_theta(&dyn_, sig, sw, chi, d_hat, &g);
+        let c = c_theta_compensated(&dyn_, w, sig, sw, chi, d_hat, &g);
         let [v_dot, theta_ddot, _] = dyn_.accelerations(
             Torques {
                 c_theta: c,
@@ -187,16 +205,43 @@ fn modified_chi_gives_the_sliding_dynamics_e10() {
             },
             d,
         );
-        // σ̇ = v̇ − v̇_c + λ3(θ̈ + λ2(θ̇ − θ̇*)).
-        let sigma_dot =
-            v_dot - vc_dot + g.lambda3 * (theta_ddot + g.lambda2 * (theta_dot - theta_star_dot));
-        // (E10): −k1σ − k2 sw(σ) + d̃1 + λ3d̃2 − λ2λ3(θ̇* − θ̇*_ff).
-        let expected = -g.k1 * sig - g.k2 * sw + (d[0] - d_hat[0]) + g.lambda3 * (d[1] - d_hat[1])
-            - g.lambda2 * g.lambda3 * (theta_star_dot - theta_star_dot_ff);
+        // σ̇ = w(v̇ − v̇_c) + λ3(θ̈ − q̇ + λ2(θ̇ − θ̇*)).
+        let sigma_dot = w * (v_dot - vc_dot)
+            + g.lambda3 * (theta_ddot - q_dot + g.lambda2 * (theta_dot - theta_star_dot));
+        // (E10): −k1σ − k2 sw(σ) + w·d̃1 + λ3d̃2 − λ2λ3(θ̇* − q) − λ3(q̇ − θ̈*_ff).
+        let expected = -g.k1 * sig - g.k2 * sw
+            + w * (d[0] - d_hat[0])
+            + g.lambda3 * (d[1] - d_hat[1])
+            - g.lambda2 * g.lambda3 * (theta_star_dot - q)
+            - g.lambda3 * (q_dot - theta_star_ddot_ff);
         assert!(
             (sigma_dot - expected).abs() < 1e-9,
             "residual {}",
             sigma_dot - expected
         );
     }
+    // The draws reached the saturated part of the speed term, not only its linear middle.
+    assert!(shaped > 100, "{shaped} of 1000 draws had w < 0.5");
+}
+
+#[test]
+fn the_speed_term_is_the_speed_error_near_zero_and_bounded_by_the_catch_up_lean() {
+    let g = paper_defaults().gains;
+    let e_max = g.lambda2 * g.lambda3 * g.catch_up_lean_max_rad;
+    let term = |e: f64| shaped_speed_error(e, 0.0, g.catch_up_lean_max_rad, g.lambda2, g.lambda3);
+    for e in [-0.01, -1e-3, 1e-4, 0.01] {
+        let (s, w) = term(e);
+        assert!((s - e).abs() < 1e-3 * e.abs() && (w - 1.0).abs() < 1e-3, "{e}: {s}, {w}");
+    }
+    for e in [-100.0, -2.0, -0.5, 0.3, 1.0, 50.0] {
+        let (s, w) = term(e);
+        assert!(s.abs() <= e_max && s.signum() == e.signum(), "{e}: {s}");
+        // w is the slope d(term)/d(ẋ − v_c), which (E9) and (E10) rely on.
+        let h = 1e-6;
+        let slope = (term(e + h).0 - term(e - h).0) / (2.0 * h);
+        assert!((w - slope).abs() < 1e-6, "{e}: w = {w}, slope {slope}");
+    }
+    // On σ = 0 with θ = θ*, θ̇ = θ̇*, the lean left to the speed error is within the bound.
+    let lean = term(-10.0).0 / (g.lambda2 * g.lambda3);
+    assert!(lean.abs() <= g.catch_up_lean_max_rad && lean.abs() > 0.99 * g.catch_up_lean_max_rad);
 }

@@ -4,7 +4,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
-use control::Surface;
+use control::{ObserverKind, Surface};
 use daemon::config::{BusLoad, DaemonConfig, LoadError};
 use drivers::BusSpec;
 
@@ -114,13 +114,21 @@ fn check_config(file: &Path) -> ExitCode {
     };
     let control = &cfg.control;
     println!("{}: control rate {} Hz", file.display(), control.rate_hz);
-    match control.gains.surface {
+    let gains = &control.gains;
+    match gains.surface {
         Surface::Paper => println!("sliding surface: paper"),
-        // The zero dynamics on the compensated surface are the paper's (docs/compensated-surface.md
-        // §6), so the report below holds for it unchanged.
+        // The zero dynamics on the compensated surface are the paper's, with λ3 no smaller
+        // (docs/compensated-surface.md §6), so the report below holds for it.
         Surface::Compensated => println!(
-            "sliding surface: compensated, |theta*| <= {} rad",
-            control.gains.theta_star_max_rad
+            "sliding surface: compensated, |theta*| <= {} rad, catch-up lean <= {} rad",
+            gains.theta_star_max_rad, gains.catch_up_lean_max_rad
+        ),
+    }
+    match gains.observer_kind() {
+        ObserverKind::Ndo => println!("observer: ndo (23), l1 = {:?}, l2 = {:?}", gains.l1, gains.l2),
+        ObserverKind::Gpi => println!(
+            "observer: gpi, poles at -{} rad/s",
+            gains.gpi_bandwidth_rad_s
         ),
     }
     print!("{}", cfg.gain_report);

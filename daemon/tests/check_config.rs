@@ -58,7 +58,12 @@ fn the_shipped_configuration_is_stable() {
 #[test]
 fn the_compensated_surface_is_accepted_and_a_bad_surface_is_named() {
     let out = check(&repo().join("deploy/config/paper.toml"));
-    assert!(text(&out.stdout).contains("sliding surface: paper"));
+    let stdout = text(&out.stdout);
+    assert!(stdout.contains("sliding surface: paper"), "{stdout}");
+    assert!(
+        stdout.contains("observer: ndo (23), l1 = [5.0, 5.0, 5.0], l2 = [10.0, 5.0, 15.0]"),
+        "{stdout}"
+    );
     let out = check(&variant(
         "surface",
         "surface = \"paper\"",
@@ -67,7 +72,9 @@ fn the_compensated_surface_is_accepted_and_a_bad_surface_is_named() {
     let stdout = text(&out.stdout);
     assert_eq!(out.status.code(), Some(0), "{stdout}{}", text(&out.stderr));
     assert!(
-        stdout.contains("sliding surface: compensated, |theta*| <= 0.2 rad")
+        stdout.contains(
+            "sliding surface: compensated, |theta*| <= 0.2 rad, catch-up lean <= 0.08 rad"
+        ) && stdout.contains("observer: gpi, poles at -10 rad/s")
             && stdout.contains("gain check: stable"),
         "{stdout}"
     );
@@ -92,6 +99,32 @@ fn the_compensated_surface_is_accepted_and_a_bad_surface_is_named() {
             "surface-bound",
             "surface = \"compensated\"\ntheta_star_max_rad = 1.5",
             "controller.theta_star_max_rad",
+        ),
+        (
+            "observer-bad",
+            "surface = \"compensated\"\nobserver = \"kalman\"",
+            "controller.observer",
+        ),
+        // Forward Euler of the GPI observer at 1 kHz: at most 50 rad/s.
+        (
+            "gpi-fast",
+            "surface = \"compensated\"\ngpi_bandwidth_rad_s = 60.0",
+            "controller.gpi_bandwidth_rad_s must be at most 0.05 × rate_hz = 50 rad/s",
+        ),
+        (
+            "gpi-negative",
+            "surface = \"compensated\"\ngpi_bandwidth_rad_s = -10.0",
+            "controller.gpi_bandwidth_rad_s must be > 0",
+        ),
+        (
+            "catch-up-nan",
+            "surface = \"compensated\"\ncatch_up_lean_max_rad = nan",
+            "controller.catch_up_lean_max_rad must be a finite number",
+        ),
+        (
+            "catch-up-tilt",
+            "surface = \"compensated\"\ncatch_up_lean_max_rad = 1.2",
+            "controller.catch_up_lean_max_rad must be below limits.tilt_rad = 1.2",
         ),
     ] {
         let out = check(&variant(name, "surface = \"paper\"", to));

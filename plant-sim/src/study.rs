@@ -8,7 +8,9 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Mutex;
 
 use control::TrackingLaw;
-use control::{ControlConfig, Controller, Gains, Model, RobotParams, Surface, Switching};
+use control::{
+    ControlConfig, Controller, Gains, Model, ObserverKind, RobotParams, Surface, Switching,
+};
 use sim::baselines::{Lqr, LqrWeights, Pid, PidGains, RiccatiError};
 use sim::{
     run_to_end, Disturbance, Metrics, OfflineSim, SensorError, SensorNoise, Sensors, TraceRow,
@@ -75,15 +77,18 @@ pub struct ControllerSpec {
 type BuildFn = fn(&ControlConfig, Model) -> Result<Box<dyn TrackingLaw + Send>, RiccatiError>;
 
 /// The sliding-mode controller on `surface`, with or without the observer, whatever surface the
-/// configuration names.
+/// configuration names; `kind` picks the observer (None: the configuration's, or the surface's
+/// default).
 fn smc(
     cfg: &ControlConfig,
     model: Model,
     surface: Surface,
     observer: bool,
+    kind: Option<ObserverKind>,
 ) -> Box<dyn TrackingLaw + Send> {
     let gains = Gains {
         surface,
+        observer: kind.or(cfg.gains.observer),
         ..cfg.gains
     };
     Box::new(Controller::new(model, gains, cfg.limits, cfg.period()).with_observer(observer))
@@ -95,19 +100,33 @@ pub const CONTROLLERS: &[ControllerSpec] = &[
         name: "smc-ndo",
         label: "paper SMC+NDO",
         uses_switching: true,
-        build: |cfg, model| Ok(smc(cfg, model, Surface::Paper, true)),
+        build: |cfg, model| Ok(smc(cfg, model, Surface::Paper, true, None)),
     },
     ControllerSpec {
         name: "smc-ndo-comp",
         label: "compensated SMC+NDO",
         uses_switching: true,
-        build: |cfg, model| Ok(smc(cfg, model, Surface::Compensated, true)),
+        build: |cfg, model| Ok(smc(cfg, model, Surface::Compensated, true, None)),
+    },
+    ControllerSpec {
+        name: "smc-comp-ndo",
+        label: "compensated, NDO (23)",
+        uses_switching: true,
+        build: |cfg, model| {
+            Ok(smc(
+                cfg,
+                model,
+                Surface::Compensated,
+                true,
+                Some(ObserverKind::Ndo),
+            ))
+        },
     },
     ControllerSpec {
         name: "smc",
         label: "SMC alone",
         uses_switching: true,
-        build: |cfg, model| Ok(smc(cfg, model, Surface::Paper, false)),
+        build: |cfg, model| Ok(smc(cfg, model, Surface::Paper, false, None)),
     },
     ControllerSpec {
         name: "lqr",

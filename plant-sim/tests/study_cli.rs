@@ -173,7 +173,7 @@ fn unknown_names_and_empty_selections_exit_2_with_a_reason() {
             vec!["--controllers", "smc-ndo,mpc"],
             vec![
                 "unknown controller `mpc`",
-                "smc-ndo, smc-ndo-comp, smc, lqr, pid",
+                "smc-ndo, smc-ndo-comp, smc-comp-ndo, smc, lqr, pid",
             ],
         ),
         (
