@@ -245,3 +245,25 @@ fn the_speed_term_is_the_speed_error_near_zero_and_bounded_by_the_catch_up_lean(
     let lean = term(-10.0).0 / (g.lambda2 * g.lambda3);
     assert!(lean.abs() <= g.catch_up_lean_max_rad && lean.abs() > 0.99 * g.catch_up_lean_max_rad);
 }
+
+#[test]
+fn the_torque_denominator_keeps_its_sign_at_any_slope_when_lambda3_passes_the_check() {
+    // (E10) divides by w·g11 + λ3g21, w ∈ (0, 1] the slope of the speed term. With g21 < 0 < g11
+    // it is never closer to zero than g11 + λ3g21, which the gain check keeps negative.
+    let cfg = paper_defaults();
+    let model = Model::new(cfg.robot);
+    let lambda3 = cfg.gains.lambda3;
+    for i in 0..=240 {
+        let theta = -1.2 + 0.01 * i as f64;
+        let d = model.dynamics(theta, 0.0);
+        assert!(d.g21 < 0.0 && d.g11 > 0.0, "θ = {theta}: {d:?}");
+        let paper = d.g11 + lambda3 * d.g21;
+        for w in [1e-9, 0.01, 0.3, 0.7, 1.0] {
+            let shaped = w * d.g11 + lambda3 * d.g21;
+            assert!(
+                shaped <= paper && paper < 0.0,
+                "θ = {theta}, w = {w}: {shaped} vs {paper}"
+            );
+        }
+    }
+}

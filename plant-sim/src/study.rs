@@ -104,13 +104,13 @@ pub const CONTROLLERS: &[ControllerSpec] = &[
     },
     ControllerSpec {
         name: "smc-ndo-comp",
-        label: "compensated SMC+NDO",
+        label: "compensated SMC+GPI",
         uses_switching: true,
         build: |cfg, model| Ok(smc(cfg, model, Surface::Compensated, true, None)),
     },
     ControllerSpec {
         name: "smc-comp-ndo",
-        label: "compensated, NDO (23)",
+        label: "compensated SMC+NDO",
         uses_switching: true,
         build: |cfg, model| {
             Ok(smc(

@@ -125,7 +125,7 @@ fn a_tiny_study_writes_its_table_and_figure_and_the_observer_and_surface_show() 
     let md = std::fs::read_to_string(dir.join("study.md")).unwrap();
     assert!(md.contains("### Case circle — x_e RMS (m)"), "{md}");
     assert!(
-        md.contains("| condition | paper SMC+NDO | SMC alone | compensated SMC+NDO |"),
+        md.contains("| condition | paper SMC+NDO | SMC alone | compensated SMC+GPI |"),
         "{md}"
     );
     let x_e_table = md.split("### Case circle — x_e RMS (m)").nth(1).unwrap();

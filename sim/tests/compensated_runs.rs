@@ -4,8 +4,10 @@
 
 use control::compensated::equilibrium_pitch;
 use control::gaincheck::{check, GainFault};
-use control::{paper_defaults, ControlConfig, Model, Reference, Surface};
-use sim::{simulate, Disturbance, TraceRow};
+use control::{paper_defaults, ControlConfig, Controller, Model, Reference, Surface};
+use sim::{
+    run_to_end, simulate, Disturbance, Metrics, OfflineSim, SensorNoise, Sensors, TraceRow,
+};
 
 fn model() -> Model {
     Model::new(paper_defaults().robot)
@@ -103,33 +105,58 @@ fn a_constant_disturbance_on_the_circle_leaves_no_pose_error_either() {
     }
 }
 
+/// A run of 40 s under the paper's disturbance times `scale`, with the study's sensor noise when
+/// `noisy`.
+fn paper_case(surface: Surface, reference: Reference, scale: f64, noisy: bool) -> Metrics {
+    let cfg = with_surface(surface);
+    let sim = OfflineSim::new(
+        Model::new(cfg.robot),
+        Controller::from_config(&cfg),
+        reference,
+        Disturbance::Paper { scale },
+        cfg.limits.tilt_rad,
+    )
+    .with_sensors(Sensors::new(noisy.then_some(SensorNoise::TYPICAL), 0).unwrap());
+    run_to_end(sim, 40.0).1
+}
+
 #[test]
-fn the_paper_cases_meet_the_x_e_goal_with_the_compensated_surface() {
+fn the_paper_cases_meet_the_goals_with_the_compensated_surface() {
+    // docs/compensated-surface.md §7: x_e RMS within 5 mm, y_e and δ_e no worse than the paper
+    // surface's, a pitch peak no higher than the paper surface's with the disturbance of either
+    // sign, no more torque, and no more chattering with the study's sensor noise.
     for reference in [Reference::paper_line(), Reference::paper_circle()] {
-        let cfg = with_surface(Surface::Compensated);
-        let (_, m) = simulate(
-            &cfg,
-            reference.clone(),
-            Disturbance::Paper { scale: 1.0 },
-            40.0,
-        );
-        let (_, paper) = simulate(
-            &with_surface(Surface::Paper),
-            reference,
-            Disturbance::Paper { scale: 1.0 },
-            40.0,
-        );
+        let m = paper_case(Surface::Compensated, reference.clone(), 1.0, false);
+        let paper = paper_case(Surface::Paper, reference.clone(), 1.0, false);
         assert!(!m.fell);
-        assert!(m.x_e_rms_last10 <= 0.02, "x_e RMS {}", m.x_e_rms_last10);
+        assert!(m.x_e_rms_last10 <= 0.005, "x_e RMS {}", m.x_e_rms_last10);
+        assert!(m.y_e_rms_last10 <= paper.y_e_rms_last10, "y_e RMS {}", m.y_e_rms_last10);
         assert!(
-            m.x_e_rms_last10 < paper.x_e_rms_last10 / 4.0,
-            "x_e RMS {} vs the paper's {}",
-            m.x_e_rms_last10,
-            paper.x_e_rms_last10
+            m.delta_e_rms_last10 <= paper.delta_e_rms_last10,
+            "δ_e RMS {}",
+            m.delta_e_rms_last10
         );
+        assert!(
+            m.tau_wheel_max <= paper.tau_wheel_max,
+            "peak |τ| {} vs the paper's {}",
+            m.tau_wheel_max,
+            paper.tau_wheel_max
+        );
+        for scale in [1.0, -1.0] {
+            let m = paper_case(Surface::Compensated, reference.clone(), scale, false);
+            let paper = paper_case(Surface::Paper, reference.clone(), scale, false);
+            assert!(
+                m.max_abs_theta <= paper.max_abs_theta,
+                "disturbance × {scale}: max |θ| {} vs the paper's {}",
+                m.max_abs_theta,
+                paper.max_abs_theta
+            );
+        }
+        let m = paper_case(Surface::Compensated, reference.clone(), 1.0, true);
+        let paper = paper_case(Surface::Paper, reference, 1.0, true);
         assert!(
             m.chattering_index <= paper.chattering_index,
-            "chattering {} vs the paper's {}",
+            "with noise: chattering {} vs the paper's {}",
             m.chattering_index,
             paper.chattering_index
         );
@@ -139,7 +166,9 @@ fn the_paper_cases_meet_the_x_e_goal_with_the_compensated_surface() {
 #[test]
 fn the_gain_check_verdict_holds_for_the_compensated_surface() {
     // The check does not look at the surface: docs §6 shows the zero dynamics on σ = 0 are the
-    // paper's. The robot agrees on both sides of λ3_crit = 0.172.
+    // paper's, with λ3/w for λ3. The robot agrees on both sides of λ3_crit = 0.172: below it the
+    // equilibrium is unstable, and the oscillation grows until the robot falls or its speed
+    // error saturates the speed term (then it swings on, far off the track).
     let model = model();
     for (lambda3, stable) in [(0.1, false), (0.15, false), (0.2, true), (0.3, true)] {
         let mut cfg = with_surface(Surface::Compensated);
@@ -156,12 +185,16 @@ fn the_gain_check_verdict_holds_for_the_compensated_surface() {
             &cfg,
             Reference::paper_line(),
             Disturbance::Paper { scale: 1.0 },
-            20.0,
+            60.0,
         );
+        let tracks = !m.fell && m.x_e_rms_last10 < 0.005;
         assert_eq!(
-            m.fell, !stable,
-            "λ3 = {lambda3}: fell at {:?}, max |θ| {}",
-            m.fell_at_s, m.max_abs_theta
+            tracks, stable,
+            "λ3 = {lambda3}: fell at {:?}, max |θ| {}, x_e RMS {}",
+            m.fell_at_s, m.max_abs_theta, m.x_e_rms_last10
         );
+        if !stable {
+            assert!(m.fell || m.x_e_rms_last10 > 0.01, "λ3 = {lambda3}: {m:?}");
+        }
     }
 }

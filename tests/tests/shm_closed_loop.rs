@@ -49,14 +49,28 @@ const CIRCLE: Case = Case {
     delta_e: 0.013,
 };
 
-/// The circle with the compensated surface (docs/compensated-surface.md), run by the daemon:
-/// offline max |θ| 0.137 rad, x_e RMS 0.018 m, y_e 0.003 m, δ_e 0.002 rad.
+/// The line with the compensated surface (docs/compensated-surface.md), run by the daemon:
+/// offline max |θ| 0.099 rad, x_e RMS 1.6 mm, y_e 0.2 mm, δ_e 0.3 mrad. The RMS figures are
+/// under the 5 mm / 5 mrad floor; the test below holds x_e to the surface's 5 mm goal.
+const LINE_COMPENSATED: Case = Case {
+    name: "line-compensated",
+    scenario: "line",
+    surface: "compensated",
+    max_theta: 0.099,
+    x_e: 0.005,
+    y_e: 0.005,
+    delta_e: 0.005,
+    ..LINE
+};
+
+/// The circle with the compensated surface: offline max |θ| 0.099 rad, x_e RMS 1.6 mm, y_e
+/// 0.35 mm, δ_e 0.2 mrad.
 const CIRCLE_COMPENSATED: Case = Case {
     name: "circle-compensated",
     scenario: "circle",
     surface: "compensated",
-    max_theta: 0.137,
-    x_e: 0.018,
+    max_theta: 0.099,
+    x_e: 0.005,
     y_e: 0.005,
     delta_e: 0.005,
     ..CIRCLE
@@ -66,7 +80,7 @@ const CIRCLE_REFERENCE: &str =
     "kind = \"circle\"\nv = 0.2\nomega = 0.1\nstart = [0.5, -0.2, 1.0471975511965976]";
 
 /// The two tests take turns: three real-time daemon/simulator pairs at once on a 2-core machine
-/// miss enough deadlines to move the compensated surface's 18 mm residual past its bound.
+/// miss enough deadlines to move the figures past their bounds.
 static ONE_TEST_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
 fn run_case(case: &Case) -> Tracking {
@@ -183,15 +197,30 @@ fn both_paper_cases_balance_and_track_in_real_time() {
 #[test]
 fn the_daemon_runs_the_compensated_surface_and_x_e_vanishes() {
     let _turn = ONE_TEST_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    let t = run_case(&CIRCLE_COMPENSATED);
-    check(&CIRCLE_COMPENSATED, &t);
-    // The point of the surface: a quarter of the paper's along-track residual (0.105 m), or
-    // less. Offline it is 0.0181 m (a sixth); in real time 0.018–0.024 m from run to run with
-    // the machine's load (16 December 2026: 0.0213, 0.0220, 0.0243 on a quiet host, when the
-    // daemon stopped publishing frames nobody subscribed to), so a fifth was within the noise.
-    assert!(
-        t.x_e_rms_last10 < 0.105 / 4.0,
-        "x_e RMS {:.4}",
-        t.x_e_rms_last10
-    );
+    let line = std::thread::spawn(|| run_case(&LINE_COMPENSATED));
+    let circle = run_case(&CIRCLE_COMPENSATED);
+    let line = line.join().expect("the line case");
+    for (case, paper, t) in [
+        (&LINE_COMPENSATED, &LINE, &line),
+        (&CIRCLE_COMPENSATED, &CIRCLE, &circle),
+    ] {
+        check(case, t);
+        // The surface's goals (docs/compensated-surface.md §7), in real time: x_e RMS within
+        // 5 mm (offline 1.6 mm; the paper's surface leaves 105 mm), and a pitch peak no higher
+        // than the paper surface's offline one. One daemon alone on this machine, 16 December
+        // 2026: x_e 1.5 mm, max |θ| 0.099 rad on the circle.
+        assert!(
+            t.x_e_rms_last10 < 0.005,
+            "{}: x_e RMS {:.4}",
+            case.name,
+            t.x_e_rms_last10
+        );
+        assert!(
+            t.max_abs_theta < paper.max_theta,
+            "{}: max |θ| {:.4}, the paper surface's offline {:.3}",
+            case.name,
+            t.max_abs_theta,
+            paper.max_theta
+        );
+    }
 }

@@ -1,4 +1,5 @@
-//! The closed loop over SocketCAN: `balanced-sim` and `balanced` on vcan0, both paper cases.
+//! The closed loop over SocketCAN: `balanced-sim` and `balanced` on vcan0, both paper cases on
+//! the paper's surface and the circle on the compensated one (docs/compensated-surface.md).
 //!
 //! Needs vcan0, so it is ignored by a plain `cargo test`; `deploy/vcan/run-tests.sh` runs it
 //! (natively where the kernel has vcan, otherwise in a throwaway VM whose CPU is emulated, about
@@ -14,14 +15,16 @@
 
 use std::time::Duration;
 
-use control::{paper_defaults, Reference};
+use control::{paper_defaults, Reference, Surface};
 use e2e::*;
 use ipc_types::Mode;
 use sim::{simulate, Disturbance, Metrics};
 
-fn offline_first_20s(reference: Reference) -> Metrics {
+fn offline_first_20s(reference: Reference, surface: Surface) -> Metrics {
+    let mut cfg = paper_defaults();
+    cfg.gains.surface = surface;
     simulate(
-        &paper_defaults(),
+        &cfg,
         reference,
         Disturbance::Paper { scale: 1.0 },
         20.0,
@@ -33,7 +36,8 @@ const CIRCLE: &str =
     "kind = \"circle\"\nv = 0.2\nomega = 0.1\nstart = [0.5, -0.2, 1.0471975511965976]";
 const LINE: &str = "kind = \"line\"\nv = 0.2\nomega = 0.0\nstart = [0.28, 0.52, 0.0]";
 
-fn run_case(case: &str, reference_lines: &str, reference: Reference) {
+fn run_case(case: &str, surface: Surface, reference_lines: &str, reference: Reference) {
+    let scenario = case.split('-').next().unwrap_or(case);
     // The emulated CPU stalls for longer than real machines: the staleness, heartbeat and
     // telemetry limits at their bounds (docs/daemon.md, Bounds).
     let System {
@@ -44,9 +48,13 @@ fn run_case(case: &str, reference_lines: &str, reference: Reference) {
     } = System::start(
         case,
         Some("can:vcan0"),
-        case,
+        scenario,
         &[
             (CIRCLE, reference_lines.to_string()),
+            (
+                "surface = \"paper\"",
+                format!("surface = \"{}\"", surface.name()),
+            ),
             (
                 "sensor_stale_min_ms = 50.0",
                 "sensor_stale_min_ms = 100.0".into(),
@@ -96,7 +104,7 @@ fn run_case(case: &str, reference_lines: &str, reference: Reference) {
         daemon.log()
     );
     let t = rec.tracking();
-    let offline = offline_first_20s(reference);
+    let offline = offline_first_20s(reference, surface);
     println!("vcan {case}: {t:?}");
     println!(
         "offline {case} 0-20 s: max|θ| {:.4}, RMS 10-20 s x_e {:.4} y_e {:.4} δ_e {:.4}",
@@ -137,6 +145,12 @@ fn vcan_both_paper_cases_balance_and_track() {
         "vcan0 does not exist: run this through deploy/vcan/run-tests.sh"
     );
     // One after the other: both share vcan0 and the VM's two emulated CPUs.
-    run_case("circle", CIRCLE, Reference::paper_circle());
-    run_case("line", LINE, Reference::paper_line());
+    run_case("circle", Surface::Paper, CIRCLE, Reference::paper_circle());
+    run_case("line", Surface::Paper, LINE, Reference::paper_line());
+    run_case(
+        "circle-compensated",
+        Surface::Compensated,
+        CIRCLE,
+        Reference::paper_circle(),
+    );
 }
