@@ -97,3 +97,42 @@ pub fn equilibrium_pitch(model: &Model, d1: f64, d2: f64, a: f64, bound: f64) ->
         saturated: false,
     }
 }
+
+/// The lean the compensated surface slides to: θ* through a critically damped second-order
+/// filter at ω_f, fed with θ* + (2/ω_f)·θ̇* + θ̈*/ω_f² so that its lag cancels for a θ* whose
+/// rates the observer knows (docs/compensated-surface.md §5, (E13)). Its own rates are exact
+/// (they are its state), so σ̇ carries no error of differentiated estimates, and a jump of D̂
+/// reaches σ smoothly, at most at the filter's pace.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ThetaStarFilter {
+    omega: f64,
+    /// θ_r and θ̇_r.
+    state: [f64; 2],
+}
+
+impl ThetaStarFilter {
+    pub fn new(omega: f64) -> Self {
+        Self {
+            omega,
+            state: [0.0; 2],
+        }
+    }
+
+    /// Back to θ_r = 0, θ̇_r = 0 (upright, as the observer's D̂ = 0).
+    pub fn reset(&mut self) {
+        self.state = [0.0; 2];
+    }
+
+    /// θ_r, θ̇_r and θ̈_r for this period, given θ* and its rates [θ*, θ̇*, θ̈*]; the filter's input
+    /// is held within ±`bound`. Then advances over h (semi-implicit Euler).
+    pub fn step(&mut self, theta_star: [f64; 3], bound: f64, h: f64) -> [f64; 3] {
+        let w = self.omega;
+        let [target, rate, acceleration] = theta_star;
+        let input = (target + 2.0 * rate / w + acceleration / (w * w)).clamp(-bound, bound);
+        let [r, r_dot] = self.state;
+        let r_ddot = w * w * (input - r) - 2.0 * w * r_dot;
+        let next_rate = r_dot + h * r_ddot;
+        self.state = [r + h * next_rate, next_rate];
+        [r, r_dot, r_ddot]
+    }
+}

@@ -26,8 +26,8 @@ pub enum Surface {
     /// σ = (ẋ − v_c) + λ3(θ̇ + λ2θ) of (31), as in the paper.
     #[default]
     Paper,
-    /// σ = (ẋ − v_c) + λ3(θ̇ + λ2(θ − θ*)), θ* the pitch that holds the commanded speed against
-    /// the estimated disturbances (docs/compensated-surface.md).
+    /// σ = E·tanh((ẋ − v_c)/E) + λ3((θ̇ − θ̇*) + λ2(θ − θ*)), θ* the pitch that holds the
+    /// commanded speed against the estimated disturbances (docs/compensated-surface.md).
     Compensated,
 }
 
@@ -59,19 +59,22 @@ impl ObserverKind {
     }
 }
 
-/// Default bound on |θ*| of the compensated surface, rad (docs/compensated-surface.md §5).
+/// Default bound on |θ*| of the compensated surface, rad (docs/compensated-surface.md §6).
 pub const THETA_STAR_MAX_RAD: f64 = 0.25;
 
 /// Default pole of the GPI observer, rad/s (docs/compensated-surface.md §3).
 pub const GPI_BANDWIDTH_RAD_S: f64 = 10.0;
 
+/// Default bandwidth of the filter on θ*, rad/s (docs/compensated-surface.md §5).
+pub const THETA_STAR_FILTER_RAD_S: f64 = 10.0;
+
 /// Default lean the compensated surface spends on a speed error at most, rad
-/// (docs/compensated-surface.md §5).
+/// (docs/compensated-surface.md §6).
 pub const CATCH_UP_LEAN_MAX_RAD: f64 = 0.08;
 
-/// Largest GPI pole × control period accepted: forward Euler puts the observer's poles at
-/// z = 1 − p·h, which below it stand for continuous poles within 3 % of −p.
-pub const GPI_BANDWIDTH_PERIOD_MAX: f64 = 0.05;
+/// Largest pole × control period accepted for the GPI observer and the θ* filter: Euler steps
+/// put a pole −p at z = 1 − p·h, which below it stands for a continuous pole within 3 % of −p.
+pub const BANDWIDTH_PERIOD_MAX: f64 = 0.05;
 
 fn default_theta_star_max() -> f64 {
     THETA_STAR_MAX_RAD
@@ -79,6 +82,10 @@ fn default_theta_star_max() -> f64 {
 
 fn default_gpi_bandwidth() -> f64 {
     GPI_BANDWIDTH_RAD_S
+}
+
+fn default_theta_star_filter() -> f64 {
+    THETA_STAR_FILTER_RAD_S
 }
 
 fn default_catch_up_lean_max() -> f64 {
@@ -128,6 +135,10 @@ pub struct Gains {
     /// Pole p of the GPI observer, rad/s (ignored by `ndo`).
     #[serde(default = "default_gpi_bandwidth")]
     pub gpi_bandwidth_rad_s: f64,
+    /// Bandwidth ω_f of the filter the compensated surface passes θ* through, rad/s (ignored by
+    /// `paper`).
+    #[serde(default = "default_theta_star_filter")]
+    pub theta_star_filter_rad_s: f64,
     /// Lean the compensated surface spends on a speed error at most, rad: the speed error in σ
     /// saturates smoothly at λ2λ3 times this (ignored by `paper`).
     #[serde(default = "default_catch_up_lean_max")]
@@ -157,6 +168,7 @@ impl Gains {
             ("boundary_layer", self.boundary_layer),
             ("theta_star_max_rad", self.theta_star_max_rad),
             ("gpi_bandwidth_rad_s", self.gpi_bandwidth_rad_s),
+            ("theta_star_filter_rad_s", self.theta_star_filter_rad_s),
             ("catch_up_lean_max_rad", self.catch_up_lean_max_rad),
         ];
         for (name, value) in scalars {
@@ -247,20 +259,33 @@ impl ControlConfig {
                 ),
             ));
         }
-        // Forward Euler of the GPI observer at one period (docs/compensated-surface.md §3).
-        let p_h = gains.gpi_bandwidth_rad_s / rate_hz;
-        if gains.observer_kind() == ObserverKind::Gpi && p_h > GPI_BANDWIDTH_PERIOD_MAX {
-            return Err(invalid(
-                "controller",
+        // Euler steps of the GPI observer and of the θ* filter at one period
+        // (docs/compensated-surface.md §3, §5).
+        for (name, value, used) in [
+            (
                 "gpi_bandwidth_rad_s",
-                format!(
-                    "must be at most {} × rate_hz = {} rad/s at {} Hz (got {})",
-                    GPI_BANDWIDTH_PERIOD_MAX,
-                    GPI_BANDWIDTH_PERIOD_MAX * rate_hz,
-                    rate_hz,
-                    gains.gpi_bandwidth_rad_s
-                ),
-            ));
+                gains.gpi_bandwidth_rad_s,
+                gains.observer_kind() == ObserverKind::Gpi,
+            ),
+            (
+                "theta_star_filter_rad_s",
+                gains.theta_star_filter_rad_s,
+                gains.surface == Surface::Compensated,
+            ),
+        ] {
+            if used && value / rate_hz > BANDWIDTH_PERIOD_MAX {
+                return Err(invalid(
+                    "controller",
+                    name,
+                    format!(
+                        "must be at most {} × rate_hz = {} rad/s at {} Hz (got {})",
+                        BANDWIDTH_PERIOD_MAX,
+                        BANDWIDTH_PERIOD_MAX * rate_hz,
+                        rate_hz,
+                        value
+                    ),
+                ));
+            }
         }
         Ok(Self {
             robot,

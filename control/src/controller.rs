@@ -3,7 +3,7 @@
 //! channel slides on the paper's surface (31) or on the compensated surface of
 //! docs/compensated-surface.md; the observer is (23) or the GPI observer of that page.
 
-use crate::compensated::equilibrium_pitch;
+use crate::compensated::{equilibrium_pitch, ThetaStarFilter};
 use crate::config::{ControlConfig, Gains, Limits, Surface};
 use crate::kinematics::{pose_error, velocity_law, Pose, PoseError, RefSample, VelocityCommand};
 use crate::model::{Dynamics, Model, Torques};
@@ -44,9 +44,9 @@ pub struct ControlOutput {
     pub vc_dot: f64,
     /// σ of (31), or of the compensated surface.
     pub sigma: f64,
-    /// θ* of the compensated surface (0 with the paper's).
+    /// The lean the compensated surface slides to, θ* through its filter (0 with the paper's).
     pub theta_star: f64,
-    /// θ̇* of the compensated surface, in σ and χ (0 with the paper's).
+    /// Its rate, in σ and χ (0 with the paper's surface).
     pub theta_star_dot: f64,
     /// s of (37).
     pub s: f64,
@@ -89,6 +89,8 @@ pub struct Controller {
     /// Smoothing factor of the v̇_c low-pass (1 = unfiltered).
     vc_dot_alpha: f64,
     observer: DisturbanceObserver,
+    /// θ* as the compensated surface slides to it.
+    theta_star_filter: ThetaStarFilter,
     /// False runs (33), (39) with D̂ = 0: the sliding-mode law alone, for comparison.
     observer_enabled: bool,
     vc_prev: Option<f64>,
@@ -118,6 +120,7 @@ impl Controller {
                 gains.l2,
                 gains.gpi_bandwidth_rad_s,
             ),
+            theta_star_filter: ThetaStarFilter::new(gains.theta_star_filter_rad_s),
             observer_enabled: true,
             vc_prev: None,
             vc_dot: 0.0,
@@ -182,6 +185,7 @@ impl Controller {
             }
             None => {
                 self.observer.reset(x2);
+                self.theta_star_filter.reset();
                 self.vc_dot = 0.0;
                 0.0
             }
@@ -203,9 +207,16 @@ impl Controller {
                 let c_th = c_theta(&dyn_, sigma, sw, chi, estimate.d_hat, g);
                 (sigma, c_th, 0.0, 0.0)
             }
-            Surface::Compensated => {
-                compensated_torque(&self.model, g, m, command.v_c, vc_dot, &dyn_, &estimate)
-            }
+            Surface::Compensated => compensated_torque(
+                &self.model,
+                g,
+                &mut self.theta_star_filter,
+                self.h,
+                m,
+                (command.v_c, vc_dot),
+                &dyn_,
+                &estimate,
+            ),
         };
 
         let s = s_yaw(m.omega, command.omega_c);
@@ -224,12 +235,8 @@ impl Controller {
         let wheels = WheelTorques::split_within(c_th, c_de, self.torque_scale.map(|k| k * limit));
         let applied = wheels.applied();
         if self.observer_enabled {
-            self.observer.advance(
-                dyn_.accelerations(applied, [0.0; 3]),
-                x2,
-                &estimate,
-                self.h,
-            );
+            self.observer
+                .advance(dyn_.accelerations(applied, [0.0; 3]), x2, &estimate, self.h);
         }
 
         ControlOutput {
@@ -251,15 +258,17 @@ impl Controller {
     }
 }
 
-/// σ, Cθ, θ* and θ̇* of the compensated surface (docs/compensated-surface.md (E5)–(E10)). Kept
-/// out of line so that the paper's path through `step` compiles as it did without it.
+/// σ, Cθ, θ_r and θ̇_r of the compensated surface (docs/compensated-surface.md (E5)–(E13)).
+/// Kept out of line so that the paper's path through `step` compiles as it did without it.
 #[inline(never)]
+#[allow(clippy::too_many_arguments)]
 fn compensated_torque(
     model: &Model,
     g: &Gains,
+    filter: &mut ThetaStarFilter,
+    h: f64,
     m: &Measurement,
-    v_c: f64,
-    vc_dot: f64,
+    (v_c, vc_dot): (f64, f64),
     dyn_: &Dynamics,
     estimate: &Estimate,
 ) -> (f64, f64, f64, f64) {
@@ -267,19 +276,27 @@ fn compensated_torque(
     // θ* is exogenous to the loop, and a jump of the reference does not move it (docs §4).
     let [d1, d2, _] = estimate.d_hat;
     let eq = equilibrium_pitch(model, d1, d2, 0.0, g.theta_star_max_rad);
-    // Its rates from the observer's estimates of Ḋ and D̈: no differentiation (docs §4).
+    // Its rates from the observer's estimates of Ḋ and D̈, no differentiation; they cancel the
+    // filter's lag (docs §5).
     let [d1_dot, d2_dot, _] = estimate.d_dot_hat;
     let [d1_ddot, d2_ddot, _] = estimate.d_ddot_hat;
-    let theta_star_dot = eq.rate(d1_dot, d2_dot, 0.0);
-    let theta_star_ddot = eq.rate(d1_ddot, d2_ddot, 0.0);
+    let [theta_r, theta_r_dot, theta_r_ddot] = filter.step(
+        [
+            eq.theta_star,
+            eq.rate(d1_dot, d2_dot, 0.0),
+            eq.rate(d1_ddot, d2_ddot, 0.0),
+        ],
+        g.theta_star_max_rad,
+        h,
+    );
     let (speed_term, w) =
         shaped_speed_error(m.v, v_c, g.catch_up_lean_max_rad, g.lambda2, g.lambda3);
     let sigma = sigma_compensated(
         speed_term,
         m.theta,
         m.theta_dot,
-        eq.theta_star,
-        theta_star_dot,
+        theta_r,
+        theta_r_dot,
         g.lambda2,
         g.lambda3,
     );
@@ -288,11 +305,11 @@ fn compensated_torque(
         w,
         vc_dot,
         m.theta_dot,
-        [theta_star_dot, theta_star_ddot],
+        [theta_r_dot, theta_r_ddot],
         g.lambda2,
         g.lambda3,
     );
     let sw = switch(g.switching, sigma, g.boundary_layer);
     let c_th = c_theta_compensated(dyn_, w, sigma, sw, chi, estimate.d_hat, g);
-    (sigma, c_th, eq.theta_star, theta_star_dot)
+    (sigma, c_th, theta_r, theta_r_dot)
 }

@@ -5,7 +5,7 @@
 
 use crate::config::{
     ControlConfig, Gains, Limits, Surface, Switching, CATCH_UP_LEAN_MAX_RAD, GPI_BANDWIDTH_RAD_S,
-    THETA_STAR_MAX_RAD,
+    THETA_STAR_FILTER_RAD_S, THETA_STAR_MAX_RAD,
 };
 use crate::params::RobotParams;
 
@@ -46,6 +46,7 @@ pub const GAINS: Gains = Gains {
     theta_star_max_rad: THETA_STAR_MAX_RAD,
     observer: None,
     gpi_bandwidth_rad_s: GPI_BANDWIDTH_RAD_S,
+    theta_star_filter_rad_s: THETA_STAR_FILTER_RAD_S,
     catch_up_lean_max_rad: CATCH_UP_LEAN_MAX_RAD,
 };
 

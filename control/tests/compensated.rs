@@ -2,7 +2,7 @@
 //! and the modified χ gives the sliding dynamics (E10). The closed-loop runs (no x_e residual
 //! under constant disturbances, the gain check's verdict) are in sim/tests/compensated_runs.rs.
 
-use control::compensated::{equilibrium_pitch, EquilibriumEquation};
+use control::compensated::{equilibrium_pitch, EquilibriumEquation, ThetaStarFilter};
 use control::model::Dynamics;
 use control::smc::{
     c_theta_compensated, chi_compensated, shaped_speed_error, sigma_compensated, switch,
@@ -175,18 +175,9 @@ fn modified_chi_gives_the_sliding_dynamics_e10() {
         };
 
         let dyn_ = model.dynamics(theta, theta_dot);
-        let (speed, w) =
-            shaped_speed_error(v, v_c, g.catch_up_lean_max_rad, g.lambda2, g.lambda3);
+        let (speed, w) = shaped_speed_error(v, v_c, g.catch_up_lean_max_rad, g.lambda2, g.lambda3);
         shaped += usize::from(w < 0.5);
-        let sig = sigma_compensated(
-            speed,
-            theta,
-            theta_dot,
-            theta_star,
-            q,
-            g.lambda2,
-            g.lambda3,
-        );
+        let sig = sigma_compensated(speed, theta, theta_dot, theta_star, q, g.lambda2, g.lambda3);
         let chi = chi_compensated(
             &dyn_,
             w,
@@ -209,11 +200,10 @@ fn modified_chi_gives_the_sliding_dynamics_e10() {
         let sigma_dot = w * (v_dot - vc_dot)
             + g.lambda3 * (theta_ddot - q_dot + g.lambda2 * (theta_dot - theta_star_dot));
         // (E10): −k1σ − k2 sw(σ) + w·d̃1 + λ3d̃2 − λ2λ3(θ̇* − q) − λ3(q̇ − θ̈*_ff).
-        let expected = -g.k1 * sig - g.k2 * sw
-            + w * (d[0] - d_hat[0])
-            + g.lambda3 * (d[1] - d_hat[1])
-            - g.lambda2 * g.lambda3 * (theta_star_dot - q)
-            - g.lambda3 * (q_dot - theta_star_ddot_ff);
+        let expected =
+            -g.k1 * sig - g.k2 * sw + w * (d[0] - d_hat[0]) + g.lambda3 * (d[1] - d_hat[1])
+                - g.lambda2 * g.lambda3 * (theta_star_dot - q)
+                - g.lambda3 * (q_dot - theta_star_ddot_ff);
         assert!(
             (sigma_dot - expected).abs() < 1e-9,
             "residual {}",
@@ -231,7 +221,10 @@ fn the_speed_term_is_the_speed_error_near_zero_and_bounded_by_the_catch_up_lean(
     let term = |e: f64| shaped_speed_error(e, 0.0, g.catch_up_lean_max_rad, g.lambda2, g.lambda3);
     for e in [-0.01, -1e-3, 1e-4, 0.01] {
         let (s, w) = term(e);
-        assert!((s - e).abs() < 1e-3 * e.abs() && (w - 1.0).abs() < 1e-3, "{e}: {s}, {w}");
+        assert!(
+            (s - e).abs() < 1e-3 * e.abs() && (w - 1.0).abs() < 1e-3,
+            "{e}: {s}, {w}"
+        );
     }
     for e in [-100.0, -2.0, -0.5, 0.3, 1.0, 50.0] {
         let (s, w) = term(e);
@@ -266,4 +259,66 @@ fn the_torque_denominator_keeps_its_sign_at_any_slope_when_lambda3_passes_the_ch
             );
         }
     }
+}
+
+#[test]
+fn the_theta_star_filter_is_transparent_to_a_smooth_theta_star_with_known_rates() {
+    // With the rates fed forward, (E13)'s input is θ* + 2θ̇*/ω_f + θ̈*/ω_f² and the filter
+    // ω_f²/(s + ω_f)² gives back θ* itself: no lag, only the Euler step's error.
+    let (h, w) = (1e-3, 10.0);
+    let mut f = ThetaStarFilter::new(w);
+    let theta = |t: f64| {
+        [
+            0.04 * (0.6 * t).sin() + 0.016 * (0.8 * t).cos(),
+            0.024 * (0.6 * t).cos() - 0.0128 * (0.8 * t).sin(),
+            -0.0144 * (0.6 * t).sin() - 0.01024 * (0.8 * t).cos(),
+        ]
+    };
+    let (mut worst, mut lagging) = (0.0f64, ThetaStarFilter::new(w));
+    let mut worst_without = 0.0f64;
+    for k in 0..20_000 {
+        let t = k as f64 * h;
+        let target = theta(t);
+        let [r, r_dot, _] = f.step(target, 0.25, h);
+        let [plain, ..] = lagging.step([target[0], 0.0, 0.0], 0.25, h);
+        if t > 2.0 {
+            worst = worst
+                .max((r - target[0]).abs())
+                .max((r_dot - target[1]).abs());
+            worst_without = worst_without.max((plain - target[0]).abs());
+        }
+    }
+    assert!(worst < 1e-4, "filtered θ* off by {worst}");
+    // Without the rates the same filter lags by 2ω/ω_f rad of phase: millirad of error.
+    assert!(worst_without > 5e-3, "{worst_without}");
+}
+
+#[test]
+fn the_theta_star_filter_answers_a_jump_smoothly_within_the_bound() {
+    let (h, w) = (1e-3, 10.0);
+    let mut f = ThetaStarFilter::new(w);
+    let mut rows = Vec::new();
+    for k in 0..3_000 {
+        // θ* jumps to 0.1 (D̂ jumped), then asks for 1 rad, beyond the bound of 0.25.
+        let target = if k < 1_500 { 0.1 } else { 1.0 };
+        let out = f.step([target, 0.0, 0.0], 0.25, h);
+        rows.push(out);
+    }
+    for (k, [r, r_dot, r_ddot]) in rows.iter().copied().enumerate() {
+        // Critically damped: no overshoot of either target, rates no larger than a step's
+        // A·ω_f/e and A·ω_f².
+        let (a, cap) = if k < 1_500 { (0.1, 0.1) } else { (0.15, 0.25) };
+        assert!((0.0..=cap + 1e-12).contains(&r), "k = {k}: θ_r = {r}");
+        assert!(
+            r_dot.abs() <= a * w / std::f64::consts::E + 1e-3,
+            "k = {k}: {r_dot}"
+        );
+        assert!(r_ddot.abs() <= a * w * w + 1e-9, "k = {k}: {r_ddot}");
+        // Its rates are its own: θ̇_r is the central difference of θ_r to O(h).
+        if k > 0 && k + 1 < rows.len() {
+            let central = (rows[k + 1][0] - rows[k - 1][0]) / (2.0 * h);
+            assert!((central - r_dot).abs() < 2.0 * h * a * w * w, "k = {k}");
+        }
+    }
+    assert!((rows[1_499][0] - 0.1).abs() < 1e-4 && (rows[2_999][0] - 0.25).abs() < 1e-4);
 }

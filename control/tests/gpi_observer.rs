@@ -103,7 +103,11 @@ fn it_converges_on_a_constant_a_ramp_and_a_parabola() {
         );
     }
     let r = run(8.0, |t| [0.1 * t * t, 0.2 * t, 0.2], 10.0, 1.0, 0.0, true);
-    assert!((r.d - 0.2 / 5.0).abs() < 2e-3, "(23) on a parabola: {}", r.d);
+    assert!(
+        (r.d - 0.2 / 5.0).abs() < 2e-3,
+        "(23) on a parabola: {}",
+        r.d
+    );
 }
 
 #[test]
@@ -125,8 +129,7 @@ fn it_tracks_a_sinusoid_with_the_predicted_error() {
         );
         // |s³(s + 4p)/(s + p)⁴| at s = jω, give or take what one period of delay (the estimate
         // of a period is the state the previous measurement left) adds: amp·ω·h.
-        let predicted =
-            amp * w.powi(3) * (16.0 * p * p + w * w).sqrt() / (p * p + w * w).powi(2);
+        let predicted = amp * w.powi(3) * (16.0 * p * p + w * w).sqrt() / (p * p + w * w).powi(2);
         assert!(
             (r.d - predicted).abs() < 0.05 * predicted + amp * w * 1e-3,
             "p = {p}, d = {amp} sin {w}t: error {}, predicted {predicted}",

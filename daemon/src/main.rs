@@ -118,14 +118,17 @@ fn check_config(file: &Path) -> ExitCode {
     match gains.surface {
         Surface::Paper => println!("sliding surface: paper"),
         // The zero dynamics on the compensated surface are the paper's, with λ3 no smaller
-        // (docs/compensated-surface.md §6), so the report below holds for it.
+        // (docs/compensated-surface.md §7), so the report below holds for it.
         Surface::Compensated => println!(
-            "sliding surface: compensated, |theta*| <= {} rad, catch-up lean <= {} rad",
-            gains.theta_star_max_rad, gains.catch_up_lean_max_rad
+            "sliding surface: compensated, |theta*| <= {} rad, theta* filter {} rad/s, catch-up lean <= {} rad",
+            gains.theta_star_max_rad, gains.theta_star_filter_rad_s, gains.catch_up_lean_max_rad
         ),
     }
     match gains.observer_kind() {
-        ObserverKind::Ndo => println!("observer: ndo (23), l1 = {:?}, l2 = {:?}", gains.l1, gains.l2),
+        ObserverKind::Ndo => println!(
+            "observer: ndo (23), l1 = {:?}, l2 = {:?}",
+            gains.l1, gains.l2
+        ),
         ObserverKind::Gpi => println!(
             "observer: gpi, poles at -{} rad/s",
             gains.gpi_bandwidth_rad_s

@@ -73,7 +73,7 @@ fn the_compensated_surface_is_accepted_and_a_bad_surface_is_named() {
     assert_eq!(out.status.code(), Some(0), "{stdout}{}", text(&out.stderr));
     assert!(
         stdout.contains(
-            "sliding surface: compensated, |theta*| <= 0.2 rad, catch-up lean <= 0.08 rad"
+            "sliding surface: compensated, |theta*| <= 0.2 rad, theta* filter 10 rad/s, catch-up lean <= 0.08 rad"
         ) && stdout.contains("observer: gpi, poles at -10 rad/s")
             && stdout.contains("gain check: stable"),
         "{stdout}"
@@ -110,6 +110,11 @@ fn the_compensated_surface_is_accepted_and_a_bad_surface_is_named() {
             "gpi-fast",
             "surface = \"compensated\"\ngpi_bandwidth_rad_s = 60.0",
             "controller.gpi_bandwidth_rad_s must be at most 0.05 × rate_hz = 50 rad/s",
+        ),
+        (
+            "filter-fast",
+            "surface = \"compensated\"\ntheta_star_filter_rad_s = 51.0",
+            "controller.theta_star_filter_rad_s must be at most 0.05 × rate_hz = 50 rad/s",
         ),
         (
             "gpi-negative",

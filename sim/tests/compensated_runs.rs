@@ -5,9 +5,7 @@
 use control::compensated::equilibrium_pitch;
 use control::gaincheck::{check, GainFault};
 use control::{paper_defaults, ControlConfig, Controller, Model, Reference, Surface};
-use sim::{
-    run_to_end, simulate, Disturbance, Metrics, OfflineSim, SensorNoise, Sensors, TraceRow,
-};
+use sim::{run_to_end, simulate, Disturbance, Metrics, OfflineSim, SensorNoise, Sensors, TraceRow};
 
 fn model() -> Model {
     Model::new(paper_defaults().robot)
@@ -122,7 +120,7 @@ fn paper_case(surface: Surface, reference: Reference, scale: f64, noisy: bool) -
 
 #[test]
 fn the_paper_cases_meet_the_goals_with_the_compensated_surface() {
-    // docs/compensated-surface.md §7: x_e RMS within 5 mm, y_e and δ_e no worse than the paper
+    // docs/compensated-surface.md §8: x_e RMS within 5 mm, y_e and δ_e no worse than the paper
     // surface's, a pitch peak no higher than the paper surface's with the disturbance of either
     // sign, no more torque, and no more chattering with the study's sensor noise.
     for reference in [Reference::paper_line(), Reference::paper_circle()] {
@@ -130,7 +128,11 @@ fn the_paper_cases_meet_the_goals_with_the_compensated_surface() {
         let paper = paper_case(Surface::Paper, reference.clone(), 1.0, false);
         assert!(!m.fell);
         assert!(m.x_e_rms_last10 <= 0.005, "x_e RMS {}", m.x_e_rms_last10);
-        assert!(m.y_e_rms_last10 <= paper.y_e_rms_last10, "y_e RMS {}", m.y_e_rms_last10);
+        assert!(
+            m.y_e_rms_last10 <= paper.y_e_rms_last10,
+            "y_e RMS {}",
+            m.y_e_rms_last10
+        );
         assert!(
             m.delta_e_rms_last10 <= paper.delta_e_rms_last10,
             "δ_e RMS {}",
@@ -165,7 +167,7 @@ fn the_paper_cases_meet_the_goals_with_the_compensated_surface() {
 
 #[test]
 fn the_gain_check_verdict_holds_for_the_compensated_surface() {
-    // The check does not look at the surface: docs §6 shows the zero dynamics on σ = 0 are the
+    // The check does not look at the surface: docs §7 shows the zero dynamics on σ = 0 are the
     // paper's, with λ3/w for λ3. The robot agrees on both sides of λ3_crit = 0.172: below it the
     // equilibrium is unstable, and the oscillation grows until the robot falls or its speed
     // error saturates the speed term (then it swings on, far off the track).

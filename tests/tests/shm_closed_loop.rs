@@ -50,7 +50,7 @@ const CIRCLE: Case = Case {
 };
 
 /// The line with the compensated surface (docs/compensated-surface.md), run by the daemon:
-/// offline max |θ| 0.099 rad, x_e RMS 1.6 mm, y_e 0.2 mm, δ_e 0.3 mrad. The RMS figures are
+/// offline max |θ| 0.099 rad, x_e RMS 1.5 mm, y_e 0.2 mm, δ_e 0.2 mrad. The RMS figures are
 /// under the 5 mm / 5 mrad floor; the test below holds x_e to the surface's 5 mm goal.
 const LINE_COMPENSATED: Case = Case {
     name: "line-compensated",
@@ -63,13 +63,13 @@ const LINE_COMPENSATED: Case = Case {
     ..LINE
 };
 
-/// The circle with the compensated surface: offline max |θ| 0.099 rad, x_e RMS 1.6 mm, y_e
-/// 0.35 mm, δ_e 0.2 mrad.
+/// The circle with the compensated surface: offline max |θ| 0.101 rad, x_e RMS 1.5 mm, y_e
+/// 0.3 mm, δ_e 0.1 mrad.
 const CIRCLE_COMPENSATED: Case = Case {
     name: "circle-compensated",
     scenario: "circle",
     surface: "compensated",
-    max_theta: 0.099,
+    max_theta: 0.101,
     x_e: 0.005,
     y_e: 0.005,
     delta_e: 0.005,
@@ -205,10 +205,10 @@ fn the_daemon_runs_the_compensated_surface_and_x_e_vanishes() {
         (&CIRCLE_COMPENSATED, &CIRCLE, &circle),
     ] {
         check(case, t);
-        // The surface's goals (docs/compensated-surface.md §7), in real time: x_e RMS within
-        // 5 mm (offline 1.6 mm; the paper's surface leaves 105 mm), and a pitch peak no higher
-        // than the paper surface's offline one. One daemon alone on this machine, 16 December
-        // 2026: x_e 1.5 mm, max |θ| 0.099 rad on the circle.
+        // The surface's goals (docs/compensated-surface.md §8), in real time: x_e RMS within
+        // 5 mm (offline 1.5 mm; the paper's surface leaves 105 mm), and a pitch peak no higher
+        // than the paper surface's offline one. Both cases at once on this machine, 16 December
+        // 2026, beside a compilation: x_e 2.4 and 2.4 mm, max |θ| 0.102 and 0.103 rad.
         assert!(
             t.x_e_rms_last10 < 0.005,
             "{}: x_e RMS {:.4}",

@@ -23,13 +23,7 @@ use sim::{simulate, Disturbance, Metrics};
 fn offline_first_20s(reference: Reference, surface: Surface) -> Metrics {
     let mut cfg = paper_defaults();
     cfg.gains.surface = surface;
-    simulate(
-        &cfg,
-        reference,
-        Disturbance::Paper { scale: 1.0 },
-        20.0,
-    )
-    .1
+    simulate(&cfg, reference, Disturbance::Paper { scale: 1.0 }, 20.0).1
 }
 
 const CIRCLE: &str =
