@@ -107,7 +107,8 @@ pub fn chi_printed(
     -dyn_.f1 - lambda3 * dyn_.f2 + vc_dot + lambda2 * lambda3 * theta_dot
 }
 
-/// Cθ of (33): (−k1σ − k2·sw(σ) + χ − d̂1 − λ3d̂2) / (g11 + λ3g21).
+/// Cθ of (33): (−k1σ − k2·sw(σ) + χ − d̂1 − λ3d̂2) / (g11 + λ3g21), the compensated form at
+/// w = 1 (which multiplies exactly: the paper's path computes what it did on its own).
 pub fn c_theta(
     dyn_: &Dynamics,
     sigma: f64,
@@ -116,8 +117,7 @@ pub fn c_theta(
     d_hat: [f64; 3],
     gains: &Gains,
 ) -> f64 {
-    let (k1, k2, lambda3) = (gains.k1, gains.k2, gains.lambda3);
-    (-k1 * sigma - k2 * sw + chi - d_hat[0] - lambda3 * d_hat[1]) / (dyn_.g11 + lambda3 * dyn_.g21)
+    c_theta_compensated(dyn_, 1.0, sigma, sw, chi, d_hat, gains)
 }
 
 /// s = ω − ω_c of (37).
