@@ -26,8 +26,8 @@ pub enum Surface {
     /// σ = (ẋ − v_c) + λ3(θ̇ + λ2θ) of (31), as in the paper.
     #[default]
     Paper,
-    /// σ = E·tanh((ẋ − v_c)/E) + λ3((θ̇ − θ̇*) + λ2(θ − θ*)), θ* the pitch that holds the
-    /// commanded speed against the estimated disturbances (docs/compensated-surface.md).
+    /// σ = E·tanh((ẋ − v_c)/E) + λ3((θ̇ − θ̇_r) + λ2(θ − θ_r)), θ_r the filtered pitch that holds
+    /// the commanded speed against the estimated disturbances (docs/compensated-surface.md).
     Compensated,
 }
 
@@ -71,6 +71,14 @@ pub const THETA_STAR_FILTER_RAD_S: f64 = 10.0;
 /// Default lean the compensated surface spends on a speed error at most, rad
 /// (docs/compensated-surface.md §6).
 pub const CATCH_UP_LEAN_MAX_RAD: f64 = 0.08;
+
+/// Smallest GPI pole and θ* filter bandwidth accepted, rad/s: slower than the slowest disturbance
+/// worth estimating, and far from where their gains underflow.
+pub const BANDWIDTH_MIN_RAD_S: f64 = 0.1;
+
+/// Smallest catch-up lean accepted, rad: below it the speed term would saturate at any speed
+/// error and leave the speed uncontrolled.
+pub const CATCH_UP_LEAN_MIN_RAD: f64 = 0.01;
 
 /// Largest pole × control period accepted for the GPI observer and the θ* filter: Euler steps
 /// put a pole −p at z = 1 − p·h, which below it stands for a continuous pole within 3 % of −p.
@@ -249,18 +257,32 @@ impl ControlConfig {
                 ),
             ));
         }
-        if gains.catch_up_lean_max_rad >= limits.tilt_rad {
+        // The compensated surface leans up to θ*_max + θ_c (docs/compensated-surface.md §6).
+        let lean = gains.theta_star_max_rad + gains.catch_up_lean_max_rad;
+        if lean >= limits.tilt_rad {
             return Err(invalid(
                 "controller",
                 "catch_up_lean_max_rad",
                 format!(
-                    "must be below limits.tilt_rad = {} (got {})",
-                    limits.tilt_rad, gains.catch_up_lean_max_rad
+                    "plus theta_star_max_rad = {} must be below limits.tilt_rad = {} (got {})",
+                    gains.theta_star_max_rad, limits.tilt_rad, gains.catch_up_lean_max_rad
+                ),
+            ));
+        }
+        if gains.catch_up_lean_max_rad < CATCH_UP_LEAN_MIN_RAD {
+            return Err(invalid(
+                "controller",
+                "catch_up_lean_max_rad",
+                format!(
+                    "must be at least {CATCH_UP_LEAN_MIN_RAD} (got {})",
+                    gains.catch_up_lean_max_rad
                 ),
             ));
         }
         // Euler steps of the GPI observer and of the θ* filter at one period
-        // (docs/compensated-surface.md §3, §5).
+        // (docs/compensated-surface.md §3, §5): checked where they run, so that a slow paper
+        // configuration is not refused for keys it does not use. A surface switched on later
+        // goes through this function again (the simulator's --surface, the study).
         for (name, value, used) in [
             (
                 "gpi_bandwidth_rad_s",
@@ -273,6 +295,13 @@ impl ControlConfig {
                 gains.surface == Surface::Compensated,
             ),
         ] {
+            if value < BANDWIDTH_MIN_RAD_S {
+                return Err(invalid(
+                    "controller",
+                    name,
+                    format!("must be at least {BANDWIDTH_MIN_RAD_S} (got {value})"),
+                ));
+            }
             if used && value / rate_hz > BANDWIDTH_PERIOD_MAX {
                 return Err(invalid(
                     "controller",

@@ -4,7 +4,7 @@
 use nalgebra::Complex;
 use thiserror::Error;
 
-use crate::config::Gains;
+use crate::config::{Gains, Surface};
 use crate::model::Model;
 
 /// A gain that makes the closed loop unstable, named.
@@ -15,6 +15,12 @@ pub enum GainFault {
         lambda3: f64,
         critical: f64,
         eig: String,
+    },
+    #[error("controller.lambda3 = {lambda3} is not above lambda3_crit = {critical:.4} at the largest lean the compensated surface asks for, theta_star_max_rad + catch_up_lean_max_rad = {lean:.3} rad: its torque's denominator would change sign there")]
+    Lambda3BelowCriticalAtLean {
+        lambda3: f64,
+        lean: f64,
+        critical: f64,
     },
     #[error("controller.l1[{axis}] = {l1}, controller.l2[{axis}] = {l2}: observer error dynamics s^2 + l1 s + l2 are not Hurwitz (poles {poles})")]
     ObserverNotHurwitz {
@@ -41,6 +47,9 @@ pub struct GainReport {
     pub g21: f64,
     /// λ3_crit = −g11/g21.
     pub lambda3_crit: f64,
+    /// With the compensated surface: its largest lean θ*_max + θ_c and λ3_crit there
+    /// (docs/compensated-surface.md §7).
+    pub lambda3_crit_at_lean: Option<(f64, f64)>,
     /// Zero dynamics θ̈ = kθ − cθ̇ on σ = 0.
     pub k: f64,
     pub c: f64,
@@ -100,6 +109,24 @@ pub fn check(model: &Model, gains: &Gains, h: f64) -> GainReport {
         });
     }
 
+    // The compensated surface leans up to θ*_max + θ_c, where λ3_crit(θ) = −g11(θ)/g21(θ) is
+    // higher than upright: its torque's denominator w·g11 + λ3g21 keeps its sign only while λ3
+    // stays above it.
+    let lambda3_crit_at_lean = (gains.surface == Surface::Compensated).then(|| {
+        let lean = gains.theta_star_max_rad + gains.catch_up_lean_max_rad;
+        let d = model.dynamics(lean, 0.0);
+        (lean, -d.g11 / d.g21)
+    });
+    if let Some((lean, critical)) = lambda3_crit_at_lean {
+        if l3 <= critical {
+            faults.push(GainFault::Lambda3BelowCriticalAtLean {
+                lambda3: l3,
+                lean,
+                critical,
+            });
+        }
+    }
+
     let mut observer_poles = [[Complex::new(0.0, 0.0); 2]; 3];
     let mut observer_discrete_radius = [0.0; 3];
     for axis in 0..3 {
@@ -134,6 +161,7 @@ pub fn check(model: &Model, gains: &Gains, h: f64) -> GainReport {
         g11,
         g21,
         lambda3_crit,
+        lambda3_crit_at_lean,
         k,
         c,
         zero_dynamics,
@@ -153,6 +181,12 @@ impl std::fmt::Display for GainReport {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         writeln!(f, "g11(0) = {:.4}, g21(0) = {:.4}", self.g11, self.g21)?;
         writeln!(f, "lambda3_crit = {:.4}", self.lambda3_crit)?;
+        if let Some((lean, critical)) = self.lambda3_crit_at_lean {
+            writeln!(
+                f,
+                "lambda3_crit at the largest lean {lean:.3} rad = {critical:.4}"
+            )?;
+        }
         writeln!(
             f,
             "zero dynamics on sigma = 0: theta'' = {:.4} theta - {:.4} theta', eigenvalues {}",

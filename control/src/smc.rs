@@ -79,7 +79,7 @@ pub fn chi_compensated(
         + lambda3 * theta_star_ddot
 }
 
-/// Cθ on the compensated surface (docs/compensated-surface.md (E10)):
+/// Cθ on the compensated surface (docs/compensated-surface.md (E9), which gives (E10)):
 /// (−k1σ − k2·sw(σ) + χ − w·d̂1 − λ3d̂2) / (w·g11 + λ3g21); with w = 1 it is (33).
 pub fn c_theta_compensated(
     dyn_: &Dynamics,

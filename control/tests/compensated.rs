@@ -3,11 +3,12 @@
 //! under constant disturbances, the gain check's verdict) are in sim/tests/compensated_runs.rs.
 
 use control::compensated::{equilibrium_pitch, EquilibriumEquation, ThetaStarFilter};
+use control::gaincheck::check;
 use control::model::Dynamics;
 use control::smc::{
     c_theta_compensated, chi_compensated, shaped_speed_error, sigma_compensated, switch,
 };
-use control::{paper_defaults, Model, PlantState, Torques};
+use control::{paper_defaults, Model, PlantState, Surface, Torques};
 use rand::{rngs::StdRng, Rng, SeedableRng};
 
 fn model() -> Model {
@@ -242,21 +243,33 @@ fn the_speed_term_is_the_speed_error_near_zero_and_bounded_by_the_catch_up_lean(
 #[test]
 fn the_torque_denominator_keeps_its_sign_at_any_slope_when_lambda3_passes_the_check() {
     // (E10) divides by w·g11 + λ3g21, w ∈ (0, 1] the slope of the speed term. With g21 < 0 < g11
-    // it is never closer to zero than g11 + λ3g21, which the gain check keeps negative.
-    let cfg = paper_defaults();
+    // it is never closer to zero than g11 + λ3g21, which stays negative wherever λ3 exceeds
+    // λ3_crit(θ). The gain check asks that up to the largest lean the surface asks for, so the
+    // smallest λ3 it accepts must keep the sign over that whole range.
+    let mut cfg = paper_defaults();
+    cfg.gains.surface = Surface::Compensated;
     let model = Model::new(cfg.robot);
-    let lambda3 = cfg.gains.lambda3;
-    for i in 0..=240 {
-        let theta = -1.2 + 0.01 * i as f64;
-        let d = model.dynamics(theta, 0.0);
-        assert!(d.g21 < 0.0 && d.g11 > 0.0, "θ = {theta}: {d:?}");
-        let paper = d.g11 + lambda3 * d.g21;
-        for w in [1e-9, 0.01, 0.3, 0.7, 1.0] {
-            let shaped = w * d.g11 + lambda3 * d.g21;
-            assert!(
-                shaped <= paper && paper < 0.0,
-                "θ = {theta}, w = {w}: {shaped} vs {paper}"
-            );
+    let lean = cfg.gains.theta_star_max_rad + cfg.gains.catch_up_lean_max_rad;
+    let d = model.dynamics(lean, 0.0);
+    let just_accepted = -d.g11 / d.g21 + 1e-4;
+    for (lambda3, accepted) in [(just_accepted, true), (just_accepted - 2e-4, false)] {
+        cfg.gains.lambda3 = lambda3;
+        let report = check(&model, &cfg.gains, cfg.period());
+        assert_eq!(report.is_stable(), accepted, "λ3 = {lambda3}: {report}");
+    }
+    for lambda3 in [just_accepted, paper_defaults().gains.lambda3] {
+        for i in 0..=200 {
+            let theta = -lean + 2.0 * lean * i as f64 / 200.0;
+            let d = model.dynamics(theta, 0.0);
+            assert!(d.g21 < 0.0 && d.g11 > 0.0, "θ = {theta}: {d:?}");
+            let paper = d.g11 + lambda3 * d.g21;
+            for w in [1e-9, 0.01, 0.3, 0.7, 1.0] {
+                let shaped = w * d.g11 + lambda3 * d.g21;
+                assert!(
+                    shaped <= paper && paper < 0.0,
+                    "λ3 = {lambda3}, θ = {theta}, w = {w}: {shaped} vs {paper}"
+                );
+            }
         }
     }
 }
@@ -321,4 +334,12 @@ fn the_theta_star_filter_answers_a_jump_smoothly_within_the_bound() {
         }
     }
     assert!((rows[1_499][0] - 0.1).abs() < 1e-4 && (rows[2_999][0] - 0.25).abs() < 1e-4);
+
+    // The lead goes through the bound too: a θ* near the bound whose rates push past it.
+    let mut f = ThetaStarFilter::new(w);
+    for _ in 0..3_000 {
+        let [r, ..] = f.step([0.24, 0.5, 5.0], 0.25, h);
+        assert!(r <= 0.25 + 1e-12, "θ_r = {r}");
+    }
+    assert!((f.step([0.24, 0.5, 5.0], 0.25, h)[0] - 0.25).abs() < 1e-4);
 }

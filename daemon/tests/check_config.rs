@@ -75,8 +75,36 @@ fn the_compensated_surface_is_accepted_and_a_bad_surface_is_named() {
         stdout.contains(
             "sliding surface: compensated, |theta*| <= 0.2 rad, theta* filter 10 rad/s, catch-up lean <= 0.08 rad"
         ) && stdout.contains("observer: gpi, poles at -10 rad/s")
+            && stdout.contains("lambda3_crit at the largest lean 0.280 rad = 0.1741")
             && stdout.contains("gain check: stable"),
         "{stdout}"
+    );
+    // A filter too fast for the rate is refused where it runs, and only there: the paper's
+    // surface does not use it.
+    let out = check(&variant(
+        "filter-paper",
+        "surface = \"paper\"",
+        "surface = \"paper\"\ntheta_star_filter_rad_s = 900.0",
+    ));
+    assert_eq!(out.status.code(), Some(0), "{}", text(&out.stderr));
+    // Upright λ3 = 0.173 passes (λ3_crit = 0.1717), but not at the compensated surface's
+    // largest lean, θ*_max + θ_c = 0.33 rad, where λ3_crit is 0.175.
+    let lambda3 = ("lambda3 = 0.85", "lambda3 = 0.173");
+    let out = check(&variant_all("lambda3-paper", &[lambda3]));
+    assert_eq!(out.status.code(), Some(0), "{}", text(&out.stderr));
+    let out = check(&variant_all(
+        "lambda3-lean",
+        &[
+            lambda3,
+            ("surface = \"paper\"", "surface = \"compensated\""),
+        ],
+    ));
+    let stderr = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("controller.lambda3 = 0.173")
+            && stderr.contains("at the largest lean the compensated surface asks for"),
+        "{stderr}"
     );
     // The gain check's verdict is the same on either surface.
     let out = check(&variant_all(
@@ -129,7 +157,28 @@ fn the_compensated_surface_is_accepted_and_a_bad_surface_is_named() {
         (
             "catch-up-tilt",
             "surface = \"compensated\"\ncatch_up_lean_max_rad = 1.2",
-            "controller.catch_up_lean_max_rad must be below limits.tilt_rad = 1.2",
+            "controller.catch_up_lean_max_rad plus theta_star_max_rad = 0.25 must be below limits.tilt_rad = 1.2",
+        ),
+        // Each below the tilt limit, together past it.
+        (
+            "catch-up-sum",
+            "surface = \"compensated\"\ncatch_up_lean_max_rad = 1.0",
+            "controller.catch_up_lean_max_rad plus theta_star_max_rad",
+        ),
+        (
+            "catch-up-tiny",
+            "surface = \"compensated\"\ncatch_up_lean_max_rad = 1e-300",
+            "controller.catch_up_lean_max_rad must be at least 0.01",
+        ),
+        (
+            "gpi-tiny",
+            "surface = \"compensated\"\ngpi_bandwidth_rad_s = 1e-200",
+            "controller.gpi_bandwidth_rad_s must be at least 0.1",
+        ),
+        (
+            "filter-tiny",
+            "surface = \"paper\"\ntheta_star_filter_rad_s = 0.01",
+            "controller.theta_star_filter_rad_s must be at least 0.1",
         ),
     ] {
         let out = check(&variant(name, "surface = \"paper\"", to));

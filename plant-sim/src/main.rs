@@ -223,6 +223,15 @@ fn study(
             Some(path) => settings::load_control(path)?,
             None => control::paper_defaults(),
         };
+        // The study runs both surfaces, whichever the file names: each must pass the validation.
+        for surface in [control::Surface::Paper, control::Surface::Compensated] {
+            let gains = control::Gains {
+                surface,
+                ..cfg.gains
+            };
+            control::ControlConfig::from_parts(cfg.robot, cfg.rate_hz, gains, cfg.limits)
+                .map_err(settings::ConfigError::from)?;
+        }
         let jobs = match jobs {
             Some(0) => anyhow::bail!("--jobs must be at least 1"),
             Some(n) => n,
@@ -333,6 +342,14 @@ fn main() -> ExitCode {
                 if let Some(surface) = surface {
                     cfg.gains.surface = surface.into();
                 }
+                // The overridden configuration through the validation the file passed.
+                let cfg = control::ControlConfig::from_parts(
+                    cfg.robot,
+                    cfg.rate_hz,
+                    cfg.gains,
+                    cfg.limits,
+                )
+                .map_err(settings::ConfigError::from)?;
                 Ok(OfflineRun {
                     case,
                     config: cfg,

@@ -103,7 +103,7 @@ pub const CONTROLLERS: &[ControllerSpec] = &[
         build: |cfg, model| Ok(smc(cfg, model, Surface::Paper, true, None)),
     },
     ControllerSpec {
-        name: "smc-ndo-comp",
+        name: "smc-comp",
         label: "compensated SMC+GPI",
         uses_switching: true,
         build: |cfg, model| Ok(smc(cfg, model, Surface::Compensated, true, None)),

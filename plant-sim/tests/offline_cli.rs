@@ -150,6 +150,19 @@ fn bad_input_exits_2_with_a_reason() {
             vec!["--case", "line", "--profile", "/nonexistent.csv"],
             "/nonexistent.csv",
         ),
+        // The overrides go through the file's validation: the GPI observer's 10 rad/s does not
+        // fit a 100 Hz Euler step.
+        (
+            vec![
+                "--case",
+                "line",
+                "--surface",
+                "compensated",
+                "--rate",
+                "100",
+            ],
+            "controller.gpi_bandwidth_rad_s must be at most 0.05 × rate_hz = 5 rad/s at 100 Hz",
+        ),
     ] {
         let out = offline(&args, &dir);
         let stderr = String::from_utf8_lossy(&out.stderr);

@@ -55,7 +55,7 @@ const TINY: &[&str] = &[
     "--conditions",
     "dist-x3",
     "--controllers",
-    "smc-ndo,smc,smc-ndo-comp",
+    "smc-ndo,smc,smc-comp",
 ];
 
 #[test]
@@ -83,7 +83,7 @@ fn a_tiny_study_writes_its_table_and_figure_and_the_observer_and_surface_show() 
         [
             ("circle", "dist-x3", "smc-ndo"),
             ("circle", "dist-x3", "smc"),
-            ("circle", "dist-x3", "smc-ndo-comp"),
+            ("circle", "dist-x3", "smc-comp"),
         ]
     );
     for r in &rows {
@@ -173,7 +173,7 @@ fn unknown_names_and_empty_selections_exit_2_with_a_reason() {
             vec!["--controllers", "smc-ndo,mpc"],
             vec![
                 "unknown controller `mpc`",
-                "smc-ndo, smc-ndo-comp, smc-comp-ndo, smc, lqr, pid",
+                "smc-ndo, smc-comp, smc-comp-ndo, smc, lqr, pid",
             ],
         ),
         (

@@ -178,9 +178,13 @@ fn the_gain_check_verdict_holds_for_the_compensated_surface() {
         let report = check(&model, &cfg.gains, cfg.period());
         assert_eq!(report.is_stable(), stable, "λ3 = {lambda3}: {report}");
         if !stable {
+            // Below λ3_crit upright, and so below it at the surface's largest lean too.
             assert!(matches!(
                 report.faults.as_slice(),
-                [GainFault::Lambda3BelowCritical { .. }]
+                [
+                    GainFault::Lambda3BelowCritical { .. },
+                    GainFault::Lambda3BelowCriticalAtLean { .. }
+                ]
             ));
         }
         let (_, m) = simulate(
@@ -199,4 +203,76 @@ fn the_gain_check_verdict_holds_for_the_compensated_surface() {
             assert!(m.fell || m.x_e_rms_last10 > 0.01, "λ3 = {lambda3}: {m:?}");
         }
     }
+}
+
+/// A controller that remembers the largest |σ| from `after_s` on.
+struct Watched {
+    inner: Controller,
+    t: f64,
+    after_s: f64,
+    max_sigma: std::rc::Rc<std::cell::Cell<f64>>,
+}
+
+impl control::TrackingLaw for Watched {
+    fn step(&mut self, m: &control::Measurement, r: &control::RefSample) -> control::ControlOutput {
+        let out = self.inner.step(m, r);
+        if self.t >= self.after_s {
+            self.max_sigma
+                .set(self.max_sigma.get().max(out.sigma.abs()));
+        }
+        self.t += self.inner.period();
+        out
+    }
+
+    fn period(&self) -> f64 {
+        self.inner.period()
+    }
+
+    fn reset(&mut self) {
+        self.inner.reset()
+    }
+}
+
+#[test]
+fn after_a_disturbance_step_sigma_stays_on_zero_and_x_e_recovers() {
+    // docs/compensated-surface.md §5, §8: D = (0.5, 0.5, 0) from 20 s on the line. The filter's
+    // rates are its own, so σ̇ carries only the observer's error and σ stays where the paper
+    // surface's does (without the filter, the estimated rates put 0.47 into σ).
+    let step = Disturbance::Step {
+        at_s: 20.0,
+        d: [0.5, 0.5, 0.0],
+    };
+    let mut after = Vec::new();
+    for surface in [Surface::Paper, Surface::Compensated] {
+        let cfg = with_surface(surface);
+        let max_sigma = std::rc::Rc::new(std::cell::Cell::new(0.0));
+        let law = Watched {
+            inner: Controller::from_config(&cfg),
+            t: 0.0,
+            after_s: 20.0,
+            max_sigma: max_sigma.clone(),
+        };
+        let sim = OfflineSim::new(
+            Model::new(cfg.robot),
+            law,
+            Reference::paper_line(),
+            step,
+            cfg.limits.tilt_rad,
+        );
+        let (rows, m) = run_to_end(sim, 40.0);
+        assert!(!m.fell, "{surface:?} fell");
+        let max_x_e = tail(&rows, 20.0).map(|r| r.x_e.abs()).fold(0.0, f64::max);
+        after.push((max_sigma.get(), max_x_e));
+    }
+    let [(paper_sigma, paper_x_e), (sigma, x_e)] = after[..] else {
+        unreachable!()
+    };
+    assert!(
+        sigma < 0.01,
+        "max |σ| after the step {sigma} (paper {paper_sigma})"
+    );
+    assert!(
+        x_e < paper_x_e / 5.0,
+        "max |x_e| after the step {x_e}, paper {paper_x_e}"
+    );
 }

@@ -133,7 +133,7 @@ fn run_case(case: &str, surface: Surface, reference_lines: &str, reference: Refe
 
 #[test]
 #[ignore = "needs vcan0: deploy/vcan/run-tests.sh runs it"]
-fn vcan_both_paper_cases_balance_and_track() {
+fn vcan_the_paper_cases_and_the_compensated_circle_balance_and_track() {
     assert!(
         std::path::Path::new("/sys/class/net/vcan0").exists(),
         "vcan0 does not exist: run this through deploy/vcan/run-tests.sh"
