@@ -98,7 +98,7 @@ fn run_case(case: &str, surface: Surface, reference_lines: &str, reference: Refe
         daemon.log()
     );
     let t = rec.tracking();
-    let offline = offline_first_20s(reference, surface);
+    let offline = offline_first_20s(reference.clone(), surface);
     println!("vcan {case}: {t:?}");
     println!(
         "offline {case} 0-20 s: max|θ| {:.4}, RMS 10-20 s x_e {:.4} y_e {:.4} δ_e {:.4}",
@@ -114,6 +114,16 @@ fn run_case(case: &str, surface: Surface, reference_lines: &str, reference: Refe
         "{case}: max |θ| {:.4}",
         t.max_abs_theta
     );
+    // The RMS bounds come from the paper surface's offline run for either surface. They catch a
+    // loop that does not control, which drifts by metres; the compensated surface's millimetres
+    // are not what the emulated CPU can show: it misses about a tenth of the periods, and its
+    // GPI observer, integrating over the nominal period, reads each as a disturbance spike
+    // (16 December 2026: d̃2 up to 2.0, x_e RMS 0.12 m against 0.15 m for the paper's surface in
+    // the same VM; docs/e2e.md). The shm test holds it to its offline figures.
+    let offline = match surface {
+        Surface::Paper => offline,
+        Surface::Compensated => offline_first_20s(reference, Surface::Paper),
+    };
     assert!(
         t.x_e_rms_last10 < 15.0 * offline.x_e_rms_last10 + 0.02,
         "{case}: x_e RMS {:.4}",
