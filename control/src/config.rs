@@ -50,15 +50,6 @@ pub enum ObserverKind {
     Gpi,
 }
 
-impl ObserverKind {
-    pub fn name(self) -> &'static str {
-        match self {
-            ObserverKind::Ndo => "ndo",
-            ObserverKind::Gpi => "gpi",
-        }
-    }
-}
-
 /// Default bound on |θ*| of the compensated surface, rad (docs/compensated-surface.md §6).
 pub const THETA_STAR_MAX_RAD: f64 = 0.25;
 
@@ -190,6 +181,33 @@ impl Gains {
         if let Some(fc) = self.vc_dot_cutoff_hz {
             positive(section, "vc_dot_cutoff_hz", fc)?;
         }
+        // Floors of the compensated surface's keys, whatever the surface
+        // (docs/compensated-surface.md §3, §5, §6).
+        for (name, value, floor) in [
+            (
+                "gpi_bandwidth_rad_s",
+                self.gpi_bandwidth_rad_s,
+                BANDWIDTH_MIN_RAD_S,
+            ),
+            (
+                "theta_star_filter_rad_s",
+                self.theta_star_filter_rad_s,
+                BANDWIDTH_MIN_RAD_S,
+            ),
+            (
+                "catch_up_lean_max_rad",
+                self.catch_up_lean_max_rad,
+                CATCH_UP_LEAN_MIN_RAD,
+            ),
+        ] {
+            if value < floor {
+                return Err(invalid(
+                    section,
+                    name,
+                    format!("must be at least {floor} (got {value})"),
+                ));
+            }
+        }
         Ok(())
     }
 }
@@ -269,16 +287,6 @@ impl ControlConfig {
                 ),
             ));
         }
-        if gains.catch_up_lean_max_rad < CATCH_UP_LEAN_MIN_RAD {
-            return Err(invalid(
-                "controller",
-                "catch_up_lean_max_rad",
-                format!(
-                    "must be at least {CATCH_UP_LEAN_MIN_RAD} (got {})",
-                    gains.catch_up_lean_max_rad
-                ),
-            ));
-        }
         // Euler steps of the GPI observer and of the θ* filter at one period
         // (docs/compensated-surface.md §3, §5): checked where they run, so that a slow paper
         // configuration is not refused for keys it does not use. A surface switched on later
@@ -295,13 +303,6 @@ impl ControlConfig {
                 gains.surface == Surface::Compensated,
             ),
         ] {
-            if value < BANDWIDTH_MIN_RAD_S {
-                return Err(invalid(
-                    "controller",
-                    name,
-                    format!("must be at least {BANDWIDTH_MIN_RAD_S} (got {value})"),
-                ));
-            }
             if used && value / rate_hz > BANDWIDTH_PERIOD_MAX {
                 return Err(invalid(
                     "controller",
