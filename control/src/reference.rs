@@ -112,14 +112,58 @@ pub enum Profile {
     Excitation(Excitation),
 }
 
-/// Coming to rest: (v, ω) fall linearly from (v0, ω0) at `t0` to zero at `t1`, together, so
-/// that the reference stays on the arc it was on.
+/// A linear change of (v, ω) from (v0, ω0) at `t0` to (v1, ω1) at `t1`, both together (so that
+/// a change to or from rest stays on the arc it is on), held at (v1, ω1) after `t1`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct Ramp {
     t0: f64,
     t1: f64,
     v0: f64,
     omega0: f64,
+    v1: f64,
+    omega1: f64,
+}
+
+impl Ramp {
+    /// From (v0, ω0) at t0 to (v1, ω1) as fast as `accel` m/s² and `yaw_accel` rad/s² allow
+    /// (the slower of the two rules); a limit that is not a positive number makes it a step.
+    fn new(
+        t0: f64,
+        (v0, omega0): (f64, f64),
+        (v1, omega1): (f64, f64),
+        limits: (f64, f64),
+    ) -> Self {
+        let span = ((v1 - v0).abs() / limits.0).max((omega1 - omega0).abs() / limits.1);
+        let span = if span.is_finite() && span > 0.0 {
+            span
+        } else {
+            0.0
+        };
+        Self {
+            t0,
+            t1: t0 + span,
+            v0,
+            omega0,
+            v1,
+            omega1,
+        }
+    }
+
+    /// (v, ω, v̇, ω̇) at t.
+    fn at(&self, t: f64) -> (f64, f64, f64, f64) {
+        if t >= self.t1 {
+            return (self.v1, self.omega1, 0.0, 0.0);
+        }
+        let span = self.t1 - self.t0;
+        let left = ((self.t1 - t) / span).min(1.0);
+        let (dv, dw) = (self.v1 - self.v0, self.omega1 - self.omega0);
+        (
+            self.v1 - dv * left,
+            self.omega1 - dw * left,
+            dv / span,
+            dw / span,
+        )
+    }
 }
 
 /// The reference robot of (6): a pose integrated along a velocity profile.
@@ -129,8 +173,10 @@ pub struct Reference {
     pose: Pose,
     t: f64,
     cursor: usize,
-    /// Overrides the profile once the reference is told to come to rest.
-    ramp: Option<Ramp>,
+    /// A commanded velocity and how it is reached; overrides the profile.
+    commanded: Option<Ramp>,
+    /// Overrides the profile and any command once the reference is told to come to rest.
+    stop: Option<Ramp>,
 }
 
 impl Reference {
@@ -140,7 +186,8 @@ impl Reference {
             pose: start,
             t: 0.0,
             cursor: 0,
-            ramp: None,
+            commanded: None,
+            stop: None,
         }
     }
 
@@ -173,13 +220,8 @@ impl Reference {
     }
 
     fn velocity(&mut self, t: f64) -> (f64, f64, f64, f64) {
-        if let Some(Ramp { t0, t1, v0, omega0 }) = self.ramp {
-            if t >= t1 {
-                return (0.0, 0.0, 0.0, 0.0);
-            }
-            let span = t1 - t0;
-            let left = ((t1 - t) / span).min(1.0);
-            return (v0 * left, omega0 * left, -v0 / span, -omega0 / span);
+        if let Some(ramp) = self.stop.as_ref().or(self.commanded.as_ref()) {
+            return ramp.at(t);
         }
         match &self.profile {
             Profile::Constant { v, omega } => (*v, *omega, 0.0, 0.0),
@@ -192,32 +234,21 @@ impl Reference {
     /// rad/s², along the present arc. The profile is kept (nothing is freed in a control
     /// cycle); a reference already coming to rest keeps its ramp.
     pub fn ramp_to_rest(&mut self, decel: f64, yaw_decel: f64) {
-        if self.ramp.is_some() {
+        if self.stop.is_some() {
             return;
         }
-        let t0 = self.t;
-        let (v0, omega0, _, _) = self.velocity(t0);
-        let span = (v0.abs() / decel).max(omega0.abs() / yaw_decel);
-        self.ramp = Some(if span.is_finite() && span > 0.0 {
-            Ramp {
-                t0,
-                t1: t0 + span,
-                v0,
-                omega0,
-            }
-        } else {
-            Ramp {
-                t0,
-                t1: t0,
-                v0: 0.0,
-                omega0: 0.0,
-            }
-        });
+        let (v0, omega0, _, _) = self.velocity(self.t);
+        self.stop = Some(Ramp::new(
+            self.t,
+            (v0, omega0),
+            (0.0, 0.0),
+            (decel, yaw_decel),
+        ));
     }
 
     /// Whether the reference has been told to come to rest ([`Reference::ramp_to_rest`]).
     pub fn is_stopping(&self) -> bool {
-        self.ramp.is_some()
+        self.stop.is_some()
     }
 
     /// Whether the reference velocity is zero now.
@@ -226,10 +257,18 @@ impl Reference {
         v == 0.0 && omega == 0.0
     }
 
-    /// From now on, track the constant velocity (v, ω) from the current reference pose.
-    pub fn set_velocity(&mut self, v: f64, omega: f64) {
-        self.ramp = None;
-        self.profile = Profile::Constant { v, omega };
+    /// From now on, track the constant velocity (v, ω) from the current reference pose, reached
+    /// from the present velocity at no more than `accel` m/s² and `yaw_accel` rad/s² (a step
+    /// when either is not a positive number). Replaces a ramp to rest.
+    pub fn command_velocity(&mut self, v: f64, omega: f64, accel: f64, yaw_accel: f64) {
+        let (v0, omega0, _, _) = self.velocity(self.t);
+        self.stop = None;
+        self.commanded = Some(Ramp::new(
+            self.t,
+            (v0, omega0),
+            (v, omega),
+            (accel, yaw_accel),
+        ));
     }
 
     /// The reference now.
@@ -357,8 +396,50 @@ mod tests {
             r.advance(1e-3);
         }
         assert_eq!(r.sample().pose, p, "stays at rest");
-        r.set_velocity(0.1, 0.0);
+        r.command_velocity(0.1, 0.0, f64::INFINITY, f64::INFINITY);
         assert!(!r.at_rest(), "a new velocity replaces the ramp");
+    }
+
+    #[test]
+    fn a_commanded_velocity_is_reached_within_its_acceleration_and_never_steps() {
+        let mut r = Reference::new(Profile::Constant { v: 0.0, omega: 0.0 }, Pose::default());
+        r.command_velocity(0.3, -0.4, 0.5, 1.0);
+        // v: 0.3 at 0.5 m/s² takes 0.6 s; ω: 0.4 at 1 rad/s² 0.4 s: both arrive at 0.6 s.
+        let s = r.sample();
+        assert_eq!(
+            (s.v, s.omega),
+            (0.0, 0.0),
+            "starts from the present velocity"
+        );
+        assert!((s.v_dot - 0.5).abs() < 1e-12 && (s.omega_dot + 0.4 / 0.6).abs() < 1e-12);
+        let mut last = r.sample();
+        for _ in 0..1000 {
+            r.advance(1e-3);
+            let s = r.sample();
+            assert!(
+                (s.v - last.v).abs() <= 0.5e-3 + 1e-12,
+                "{} → {}",
+                last.v,
+                s.v
+            );
+            assert!((s.omega - last.omega).abs() <= 1e-3 + 1e-12);
+            last = s;
+        }
+        assert_eq!((last.v, last.omega, last.v_dot), (0.3, -0.4, 0.0));
+        // Half-way down to a new command, a stop ramp takes over from where it is.
+        r.command_velocity(0.1, 0.0, 0.5, 1.0);
+        for _ in 0..200 {
+            r.advance(1e-3);
+        }
+        let before = r.sample();
+        assert!((before.v - 0.2).abs() < 1e-9, "{}", before.v);
+        r.ramp_to_rest(0.5, 1.0);
+        let after = r.sample();
+        assert_eq!((after.v, after.omega), (before.v, before.omega), "no step");
+        assert!(r.is_stopping());
+        r.command_velocity(0.2, 0.0, 0.5, 1.0);
+        assert!(!r.is_stopping(), "a command replaces the stop");
+        assert_eq!(r.sample().v, before.v, "…from where the stop left it");
     }
 
     #[test]

@@ -7,7 +7,9 @@ use std::sync::mpsc::SyncSender;
 
 use iceoryx2::port::server::Server;
 use ipc_types::services::create_command_service;
-use ipc_types::{CommandRequest, CommandResponse, FixedText, IpcError, ServiceNames, Svc};
+use ipc_types::{
+    CommandKind, CommandRequest, CommandResponse, FixedText, IpcError, ServiceNames, Svc, Text,
+};
 use thiserror::Error;
 
 use crate::config::ReferenceConfig;
@@ -29,6 +31,49 @@ pub enum CommandServerError {
 pub struct CommandServer {
     server: Server<Svc, CommandRequest, (), CommandResponse, ()>,
     inputs: SyncSender<Input>,
+    velocity_log: VelocityLog,
+}
+
+/// A teleop stream renews the velocity 20 times a second: its commands are logged when the
+/// answer changes, and otherwise summed up at most once a second, so that a stream (or a flood)
+/// of them does not fill the journal.
+#[derive(Default)]
+struct VelocityLog {
+    last: Option<(bool, Text)>,
+    since: Option<std::time::Instant>,
+    unlogged: u64,
+}
+
+impl VelocityLog {
+    fn note(&mut self, accepted: bool, reason: &Text) {
+        let same = self
+            .last
+            .as_ref()
+            .is_some_and(|(a, r)| *a == accepted && r == reason);
+        let due = self
+            .since
+            .is_none_or(|t| t.elapsed() >= std::time::Duration::from_secs(1));
+        if same && !due {
+            self.unlogged += 1;
+            return;
+        }
+        let repeats = std::mem::take(&mut self.unlogged);
+        if accepted {
+            tracing::debug!(
+                reason = reason.as_str(),
+                repeats,
+                "velocity command accepted"
+            );
+        } else {
+            tracing::warn!(
+                reason = reason.as_str(),
+                repeats,
+                "velocity command rejected"
+            );
+        }
+        self.last = Some((accepted, *reason));
+        self.since = Some(std::time::Instant::now());
+    }
 }
 
 impl CommandServer {
@@ -43,19 +88,24 @@ impl CommandServer {
             .server_builder()
             .create()
             .map_err(|e| CommandServerError::Server(format!("{e:?}")))?;
-        Ok(Self { server, inputs })
+        Ok(Self {
+            server,
+            inputs,
+            velocity_log: VelocityLog::default(),
+        })
     }
 
     /// Answers every pending request; `now_ns` is the loop's clock, `bounds` the configured
     /// reference limits.
-    pub fn serve(&self, status: &LoopStatus, now_ns: u64, bounds: &ReferenceConfig) {
+    pub fn serve(&mut self, status: &LoopStatus, now_ns: u64, bounds: &ReferenceConfig) {
         while let Ok(Some(request)) = self.server.receive() {
+            let req = request.payload();
             let refusal = status.arm_refusal(now_ns);
             let (answer, input) = decide(
-                request.payload(),
+                req,
                 status.mode(),
                 refusal,
-                status.velocity_refusal(),
+                status.velocity_refusal(req.v, req.omega),
                 bounds,
             );
             let forwarded = match input {
@@ -71,7 +121,9 @@ impl CommandServer {
                     ..answer
                 }
             };
-            if answer.accepted == 1 {
+            if req.kind == CommandKind::SetVelocity.code() {
+                self.velocity_log.note(answer.accepted == 1, &answer.reason);
+            } else if answer.accepted == 1 {
                 tracing::info!(reason = answer.reason.as_str(), "command accepted");
             } else {
                 tracing::warn!(reason = answer.reason.as_str(), "command rejected");

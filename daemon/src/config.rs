@@ -18,8 +18,8 @@ mod commission;
 mod health;
 
 pub use settings::daemon::{
-    BatteryConfig, BusConfig, DrivesConfig, Firmware, HealthConfig, IpcConfig, ReferenceConfig,
-    ReferenceKind, RtConfig, SafetyConfig, StallConfig, TemperatureConfig,
+    BatteryConfig, BusConfig, CommandsConfig, DrivesConfig, Firmware, HealthConfig, IpcConfig,
+    ReferenceConfig, ReferenceKind, RtConfig, SafetyConfig, StallConfig, TemperatureConfig,
 };
 
 use checks::{imu_mounting, node_map, profile, validate_fields, wheel, within};

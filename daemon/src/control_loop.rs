@@ -11,8 +11,10 @@ use drivers::{
     frame_sample, AxisState, BusState, CanBus, ControlMode, ImuMounting, InputMode, Message,
     NodeMap, SendError, Wheel, WheelDrive,
 };
+use std::fmt::Write;
+
 use ipc_types::{
-    Cause, EventSample, FrameDirection, HealthSample, Mode, ObserverSample, StateSample,
+    Cause, EventSample, FrameDirection, HealthSample, Mode, ObserverSample, StateSample, Text,
 };
 
 use crate::health::{DriveTelemetry, Health, HealthLimits};
@@ -27,8 +29,10 @@ use crate::safety::{
 
 mod health_io;
 mod input;
+mod lease;
 
 pub use input::Input;
+pub use lease::{Lease, Verdict};
 
 /// At most this many frames are taken from the bus per period, so that a flood cannot stretch
 /// a cycle; the rest wait for the next period.
@@ -64,6 +68,9 @@ pub struct LoopSetup {
     pub health: HealthLimits,
     /// How fast the reference comes to rest when tracking stops: m/s², rad/s².
     pub stop_decel: (f64, f64),
+    /// How long a velocity command holds, ns, and how fast it is reached: m/s², rad/s².
+    pub velocity_lease_ns: u64,
+    pub command_accel: (f64, f64),
 }
 
 /// Latest sensor values and when they arrived.
@@ -88,6 +95,9 @@ pub struct CycleOutcome {
     /// What the robot's health forbids now: arming, and tracking (velocity commands).
     pub arm_blocked: Option<Cause>,
     pub tracking_blocked: Option<Cause>,
+    /// The velocity lease ran out and the reference is still coming to rest: non-zero velocity
+    /// commands are refused.
+    pub lease_blocks: bool,
 }
 
 /// The loop's state across periods.
@@ -98,6 +108,7 @@ pub struct ControlLoop<B: CanBus> {
     reference: Reference,
     odometry: Odometry,
     safety: Safety,
+    lease: Lease,
     sensors: Sensors,
     drives: [DriveStatus; 2],
     stats: LoopStats,
@@ -153,6 +164,7 @@ impl<B: CanBus> ControlLoop<B> {
             reference: setup.reference.clone(),
             odometry: Odometry::new(setup.wheel_radius, setup.wheel_distance),
             safety: Safety::new(setup.thresholds),
+            lease: Lease::new(setup.velocity_lease_ns),
             sensors: Sensors::default(),
             drives: [DriveStatus::default(); 2],
             stats,
@@ -423,7 +435,11 @@ impl<B: CanBus> ControlLoop<B> {
                 None
             }
             Some(Input::SetVelocity { v, omega }) => {
-                self.reference.set_velocity(v, omega);
+                let at_rest = self.reference.at_rest();
+                if self.lease.command(now, v, omega, at_rest) == Verdict::Take {
+                    let (accel, yaw_accel) = self.setup.command_accel;
+                    self.reference.command_velocity(v, omega, accel, yaw_accel);
+                }
                 None
             }
             None => None,
@@ -449,6 +465,7 @@ impl<B: CanBus> ControlLoop<B> {
             self.odometry.reset(Pose::default());
             self.reference = self.setup.reference.clone();
             self.controller.reset();
+            self.lease.reset();
         }
         if decision
             .transition
@@ -470,7 +487,14 @@ impl<B: CanBus> ControlLoop<B> {
             ..Default::default()
         };
 
+        let mut lease_expired = None;
         if decision.control {
+            if self.lease.expires(now) {
+                let r = self.reference.sample();
+                lease_expired = Some((r.v, r.omega));
+                let (decel, yaw_decel) = self.setup.stop_decel;
+                self.reference.ramp_to_rest(decel, yaw_decel);
+            }
             if health.stop_tracking {
                 let (decel, yaw_decel) = self.setup.stop_decel;
                 self.reference.ramp_to_rest(decel, yaw_decel);
@@ -523,22 +547,26 @@ impl<B: CanBus> ControlLoop<B> {
             narrow(ns).min(ipc_types::NO_SENSOR_FRAME - 1)
         });
         sample.missed_periods = narrow(tick.missed);
+        sample.lease = self.lease.state().code();
+        sample.lease_age_us = self.lease.age_us(now);
+        sample.lease_ms = narrow(self.lease.lease_ns() / 1_000_000);
 
         sample.mode = decision.mode.code();
         sample.cause = self.safety.cause().code();
         sink.state(&sample);
         sink.observer(&observer);
         if let Some(t) = decision.transition {
-            sink.event(&EventSample {
-                seq: self.event_seq,
-                t_ns: now,
-                from: t.from.code(),
-                to: t.to.code(),
-                cause: t.cause.code(),
-                reserved: [0; 5],
-                detail: t.detail,
-            });
-            self.event_seq += 1;
+            self.event(now, t.from, t.to, t.cause, t.detail, sink);
+        }
+        if let Some((v, omega)) = lease_expired {
+            let mut detail = Text::empty();
+            let _ = write!(
+                detail,
+                "velocity lease of {} ms expired: coming to rest from {v:.2} m/s, {omega:.2} rad/s",
+                self.lease.lease_ns() / 1_000_000
+            );
+            let mode = decision.mode;
+            self.event(now, mode, mode, Cause::LeaseExpired, detail, sink);
         }
         self.health_events(now, &health, refused_velocity, sink);
         self.publish_health(now, sink);
@@ -549,6 +577,30 @@ impl<B: CanBus> ControlLoop<B> {
             foreign: self.safety.foreign_heard(),
             arm_blocked: health.gate.arm_refusal.map(|r| r.cause()),
             tracking_blocked: health.tracking_blocked,
+            lease_blocks: self.lease.blocks(self.reference.at_rest()),
         }
+    }
+
+    /// One event on the events service, numbered: a transition, or a note in the present mode
+    /// (`from == to`).
+    fn event(
+        &mut self,
+        now: u64,
+        from: Mode,
+        to: Mode,
+        cause: Cause,
+        detail: Text,
+        sink: &mut impl Sink,
+    ) {
+        sink.event(&EventSample {
+            seq: self.event_seq,
+            t_ns: now,
+            from: from.code(),
+            to: to.code(),
+            cause: cause.code(),
+            reserved: [0; 5],
+            detail,
+        });
+        self.event_seq += 1;
     }
 }

@@ -1,7 +1,7 @@
 //! The daemon's iceoryx2 side: the loop's [`Sink`] over shared-memory publishers, loop
 //! statistics as a payload, and the command service's validation.
 
-use std::sync::atomic::{AtomicU32, AtomicU64, AtomicU8, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, AtomicU8, Ordering};
 use std::sync::Arc;
 
 use iceoryx2::port::publisher::Publisher;
@@ -31,6 +31,8 @@ pub struct LoopStatus {
     /// [`Cause`] codes of what health forbids now (0: nothing): arming, and tracking.
     arm_blocked: AtomicU8,
     tracking_blocked: AtomicU8,
+    /// The velocity lease ran out and the reference is still coming to rest.
+    lease_blocks: AtomicBool,
     /// CLOCK_MONOTONIC of the last foreign frame, ns; 0 for none.
     foreign_at_ns: AtomicU64,
     foreign_frame: AtomicU32,
@@ -45,6 +47,7 @@ impl LoopStatus {
             mode: AtomicU8::new(Mode::Init.code()),
             arm_blocked: AtomicU8::new(0),
             tracking_blocked: AtomicU8::new(0),
+            lease_blocks: AtomicBool::new(false),
             foreign_at_ns: AtomicU64::new(0),
             foreign_frame: AtomicU32::new(0),
             foreign_quiet_ns,
@@ -59,6 +62,8 @@ impl LoopStatus {
             .store(code(outcome.arm_blocked), Ordering::Relaxed);
         self.tracking_blocked
             .store(code(outcome.tracking_blocked), Ordering::Relaxed);
+        self.lease_blocks
+            .store(outcome.lease_blocks, Ordering::Relaxed);
         if let Some(heard) = outcome.foreign {
             self.foreign_frame
                 .store(heard.frame.pack(), Ordering::Relaxed);
@@ -83,9 +88,17 @@ impl LoopStatus {
         foreign_refusal(heard, now_ns, self.foreign_quiet_ns)
     }
 
-    /// Why a velocity command would be refused: tracking stopped for the robot's health.
-    pub fn velocity_refusal(&self) -> Option<Text> {
-        blocked(&self.tracking_blocked).map(|cause| health_refusal("velocity command", cause))
+    /// Why the velocity command (v, ω) would be refused: tracking stopped for the robot's
+    /// health, or motion that may start again only from rest after its lease ran out (a zero
+    /// velocity asks for nothing more than what happens, and is let through).
+    pub fn velocity_refusal(&self, v: f64, omega: f64) -> Option<Text> {
+        if let Some(cause) = blocked(&self.tracking_blocked) {
+            return Some(health_refusal("velocity command", cause));
+        }
+        let moving = v != 0.0 || omega != 0.0;
+        (moving && self.lease_blocks.load(Ordering::Relaxed)).then(|| {
+            Text::new("velocity lease expired: coming to rest; commands resume once at rest")
+        })
     }
 }
 

@@ -152,6 +152,17 @@ fn check_config(file: &Path) -> ExitCode {
         ms(cfg.worst_sensor_silence_to_zero_torque_ns()),
         ms(cfg.worst_drive_silence_to_zero_torque_ns())
     );
+    let c = &cfg.sections.commands;
+    let h = &cfg.sections.health;
+    println!(
+        "velocity commands: held {:.0} ms unless renewed, then at rest within {:.2} s from the \
+         top speed (stop at {} m/s²); reached at {} m/s², {} rad/s²",
+        c.velocity_lease_ms,
+        c.velocity_lease_ms * 1e-3 + cfg.sections.reference.max_speed_m_s / h.stop_decel_m_s2,
+        h.stop_decel_m_s2,
+        c.accel_limit_m_s2,
+        c.yaw_accel_limit_rad_s2
+    );
     println!("gain check: stable");
     ExitCode::SUCCESS
 }

@@ -104,6 +104,11 @@ pub fn loop_setup(cfg: &DaemonConfig) -> LoopSetup {
             cfg.sections.health.stop_decel_m_s2,
             cfg.sections.health.stop_yaw_decel_rad_s2,
         ),
+        velocity_lease_ns: ms(cfg.sections.commands.velocity_lease_ms),
+        command_accel: (
+            cfg.sections.commands.accel_limit_m_s2,
+            cfg.sections.commands.yaw_accel_limit_rad_s2,
+        ),
     }
 }
 
@@ -149,7 +154,7 @@ pub fn run(cfg: DaemonConfig, bus_override: Option<BusSpec>) -> Result<(), RunEr
     let config_topic = ConfigPublisher::publish(&ipc_node, &names, &cfg.sources)?;
     let stats_port = publisher::<LoopStatsSample>(&ipc_node, &names)?;
     let (input_tx, input_rx) = sync_channel::<Input>(16);
-    let commands = CommandServer::start(&ipc_node, &names, input_tx)?;
+    let mut commands = CommandServer::start(&ipc_node, &names, input_tx)?;
     let signals = StopSignals::install()?;
 
     let recorder_wait = Duration::from_secs_f64(cfg.sections.ipc.recorder_wait_ms * 1e-3);

@@ -446,6 +446,30 @@ fn check_config_and_run_refuse_the_same_configurations_naming_the_key() {
             "max_speed_m_s = 1e6",
             "reference.max_speed_m_s must be at most 3",
         ),
+        (
+            "lease-zero",
+            "velocity_lease_ms = 500.0",
+            "velocity_lease_ms = 0.0",
+            "commands.velocity_lease_ms must be between 100 and 2000 ms (got 0",
+        ),
+        (
+            "lease-forever",
+            "velocity_lease_ms = 500.0",
+            "velocity_lease_ms = 1e9",
+            "commands.velocity_lease_ms must be between 100 and 2000 ms",
+        ),
+        (
+            "lease-nan",
+            "velocity_lease_ms = 500.0",
+            "velocity_lease_ms = nan",
+            "commands.velocity_lease_ms must be between 100 and 2000 ms",
+        ),
+        (
+            "command-accel",
+            "accel_limit_m_s2 = 0.5\nyaw",
+            "accel_limit_m_s2 = 50.0\nyaw",
+            "commands.accel_limit_m_s2 must be between 0.05 and 2",
+        ),
     ] {
         let config = variant(name, from, to);
         let out = check(&config);
@@ -519,5 +543,34 @@ fn a_control_thread_that_cannot_start_ends_run_non_zero_with_its_cause() {
     assert!(
         stderr.contains("the control thread cannot start") && stderr.contains("CPU"),
         "{stderr}"
+    );
+}
+
+#[test]
+fn a_configuration_without_commands_gets_the_shipped_lease_and_says_so() {
+    let section = "[commands]\nvelocity_lease_ms = 500.0\naccel_limit_m_s2 = 0.5\nyaw_accel_limit_rad_s2 = 1.0\n";
+    let shipped = check(&repo().join("deploy/config/paper.toml"));
+    let without = check(&variant("no-commands", section, ""));
+    for out in [shipped, without] {
+        let stdout = text(&out.stdout);
+        assert_eq!(out.status.code(), Some(0), "{}", text(&out.stderr));
+        assert!(
+            stdout.contains(
+                "velocity commands: held 500 ms unless renewed, then at rest within 1.50 s from \
+                 the top speed (stop at 0.5 m/s²); reached at 0.5 m/s², 1 rad/s²"
+            ),
+            "{stdout}"
+        );
+    }
+    let unknown = check(&variant(
+        "commands-typo",
+        "velocity_lease_ms = 500.0",
+        "velocity_lease = 500.0",
+    ));
+    assert_eq!(unknown.status.code(), Some(2));
+    assert!(
+        text(&unknown.stderr).contains("velocity_lease"),
+        "{}",
+        text(&unknown.stderr)
     );
 }

@@ -29,6 +29,7 @@ struct Knobs {
     bitrate: u32,
     stats_interval_ms: f64,
     max_speed_m_s: f64,
+    velocity_lease_ms: f64,
 }
 
 /// Plausible values, values just past a bound and absurd ones, in one strategy.
@@ -59,6 +60,7 @@ fn knobs() -> impl Strategy<Value = Knobs> {
             prop_oneof![40 => 500_000u32..1_050_000, 1 => Just(0u32), 1 => Just(u32::MAX)],
             number(5.0..2000.0),
             number(0.1..5.0),
+            number(90.0..2100.0),
         ),
     )
         .prop_map(
@@ -77,6 +79,7 @@ fn knobs() -> impl Strategy<Value = Knobs> {
                     bitrate,
                     stats_interval_ms,
                     max_speed_m_s,
+                    velocity_lease_ms,
                 ),
             )| Knobs {
                 rate_hz,
@@ -90,6 +93,7 @@ fn knobs() -> impl Strategy<Value = Knobs> {
                 bitrate,
                 stats_interval_ms,
                 max_speed_m_s,
+                velocity_lease_ms,
             },
         )
 }
@@ -127,6 +131,7 @@ fn write_config(dir: &Path, k: &Knobs) -> PathBuf {
     set("bitrate", k.bitrate.to_string());
     set("stats_interval_ms", toml_f64(k.stats_interval_ms));
     set("max_speed_m_s", toml_f64(k.max_speed_m_s));
+    set("velocity_lease_ms", toml_f64(k.velocity_lease_ms));
     std::fs::create_dir_all(dir).unwrap();
     std::fs::copy(
         repo().join("deploy/config/robot.toml"),
@@ -235,6 +240,9 @@ proptest! {
                 prop_assert_eq!(setup.thresholds.sensor_stale_ns, cfg.sensor_stale_ns());
                 prop_assert_eq!(setup.thresholds.heartbeat_timeout_ns, cfg.heartbeat_timeout_ns());
                 prop_assert!(setup.period_ns > 0);
+                // Commanded motion needs a live operator: never held for long, never forever.
+                prop_assert!(k.velocity_lease_ms >= 100.0 && k.velocity_lease_ms <= 2000.0, "{k:?}");
+                prop_assert_eq!(setup.velocity_lease_ns, (k.velocity_lease_ms * MS) as u64);
                 // And the protection holds in time.
                 let sensor = silence_to_zero_torque_ns(&cfg, false) as f64;
                 let drive = silence_to_zero_torque_ns(&cfg, true) as f64;
@@ -251,7 +259,7 @@ proptest! {
                     "limits.torque_per_wheel_nm", "drives.motor_torque_max_nm",
                     "drives.gear_ratio", "bus.bitrate", "ipc.stats_interval_ms",
                     "reference.max_speed_m_s", "reference.v", "controller.",
-                    "health.stall.torque_tolerance_nm",
+                    "health.stall.torque_tolerance_nm", "commands.velocity_lease_ms",
                 ]
                 .iter()
                 .any(|key| text.contains(key));
@@ -312,6 +320,7 @@ fn the_slowest_accepted_configuration_stops_within_the_bounds() {
         bitrate: 1_000_000,
         stats_interval_ms: 200.0,
         max_speed_m_s: 0.5,
+        velocity_lease_ms: 2000.0,
     };
     let dir = std::env::temp_dir().join(format!("balanced-bounds-edge-{}", std::process::id()));
     let cfg = DaemonConfig::load(&write_config(&dir, &k)).expect("the edge is accepted");

@@ -218,7 +218,13 @@ fn the_cycle_allocates_nothing_and_logs_nothing() {
                 torque_nm: 0.5,
             });
         }
-        let input = (k == 0).then_some(Input::Request(Request::Arm));
+        // Velocity commands renewed every 50 periods from 1000 to 1200, then left to expire:
+        // the lease's event and its ramp to rest are in the counted periods.
+        let input = match k {
+            0 => Some(Input::Request(Request::Arm)),
+            1000..=1200 if k % 50 == 0 => Some(Input::SetVelocity { v: 0.3, omega: 0.1 }),
+            _ => None,
+        };
         let (outcome, n) = watched(|| lp.cycle(&tick, input, &clock, &mut sink));
         // Connections are set up in the first periods (subscriber discovery); from then on
         // nothing may allocate.
@@ -290,10 +296,11 @@ fn the_cycle_allocates_nothing_and_logs_nothing() {
         [
             Cause::Arm.code(),
             Cause::Armed.code(),
+            Cause::LeaseExpired.code(),
             Cause::SensorStale.code(),
             Cause::ForeignController.code()
         ],
-        "Init→Arming→Running→Fault and the foreign controller went out as events"
+        "Init→Arming→Running, the lease's expiry, →Fault and the foreign controller went out as events"
     );
     assert_eq!(lp.mode(), Mode::Fault);
     assert!(

@@ -289,6 +289,31 @@ fn the_udev_rule_gives_the_service_group_the_pm_qos_device() {
     assert!(cfg.sections.rt.exclusive_cpu);
 }
 
+#[test]
+fn the_gamepad_rule_gives_the_service_group_gamepads_and_nothing_else() {
+    let rule = read("deploy/udev/61-balanced-gamepad.rules");
+    let lines: Vec<&str> = rule
+        .lines()
+        .filter(|l| !l.trim_start().starts_with('#') && !l.trim().is_empty())
+        .collect();
+    assert_eq!(lines.len(), 1, "one rule: {lines:?}");
+    let line = lines[0];
+    for part in [
+        r#"SUBSYSTEM=="input""#,
+        r#"KERNEL=="event*""#,
+        r#"ENV{ID_INPUT_JOYSTICK}=="1""#,
+        r#"MODE="0660""#,
+    ] {
+        assert!(line.contains(part), "{line} lacks {part}");
+    }
+    for never in ["ID_INPUT_KEY", "ID_INPUT_MOUSE", "0666", "0664"] {
+        assert!(!line.contains(never), "{line} names {never}");
+    }
+    let e = entries(&read("deploy/systemd/balanced.service"));
+    let group = one(&e, "Service", "Group");
+    assert!(line.contains(&format!("GROUP=\"{group}\"")), "{line}");
+}
+
 /// The root-path of the shipped iceoryx2 config, as every balanced process parses it.
 fn shipped_root() -> PathBuf {
     let root = ipc_types::root::IpcRoot::from_file(

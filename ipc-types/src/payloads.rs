@@ -120,6 +120,22 @@ wire_enum! {
         TelemetryStale = 19,
         /// Battery, temperatures and telemetry are back within their limits.
         HealthRecovered = 20,
+        /// No velocity command renewed the commanded motion within `commands.velocity_lease_ms`:
+        /// the reference comes to rest.
+        LeaseExpired = 21,
+    }
+}
+
+wire_enum! {
+    /// The velocity lease: whether commanded motion is held by an operator's renewals.
+    LeaseState: "lease state" {
+        /// Nothing commanded holds (at rest, a zero velocity, or an autonomous reference).
+        None = 0,
+        /// A non-zero velocity command is within its lease.
+        Held = 1,
+        /// The lease ran out: the reference comes to rest; velocity commands are refused until
+        /// it is there.
+        Expired = 2,
     }
 }
 
@@ -183,7 +199,7 @@ wire_enum! {
 /// Robot state and controller internals, once per control period.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("balanced::StateSample.v3")]
+#[type_name("balanced::StateSample.v4")]
 pub struct StateSample {
     /// Control period counter since the daemon started.
     pub seq: u64,
@@ -199,7 +215,8 @@ pub struct StateSample {
     pub input: u8,
     /// 1 when the CAN controller was bus-off this period.
     pub bus_off: u8,
-    pub reserved: [u8; 1],
+    /// [`LeaseState`] code of the velocity lease after this period.
+    pub lease: u8,
     /// Bus errors counted since the previous period (the bus back-end's and failed sends),
     /// saturating.
     pub bus_errors: u16,
@@ -249,10 +266,18 @@ pub struct StateSample {
     /// 0 otherwise.
     pub input_v: f64,
     pub input_omega: f64,
+    /// Time since the last accepted velocity command, µs, saturating; [`NO_VELOCITY_COMMAND`]
+    /// before the first one since arming.
+    pub lease_age_us: u32,
+    /// The configured lease (`commands.velocity_lease_ms`), ms.
+    pub lease_ms: u32,
 }
 
 /// [`StateSample::sense_to_act_ns`] of a period without a sensor frame.
 pub const NO_SENSOR_FRAME: u32 = u32::MAX;
+
+/// [`StateSample::lease_age_us`] when no velocity command came since arming.
+pub const NO_VELOCITY_COMMAND: u32 = u32::MAX;
 
 /// Observer estimates (23), once per control period.
 #[repr(C)]

@@ -13,7 +13,7 @@ fn type_name<T: ZeroCopySend>() -> &'static str {
 
 #[test]
 fn state_sample_layout() {
-    assert_eq!(size_of::<StateSample>(), 264);
+    assert_eq!(size_of::<StateSample>(), 272);
     assert_eq!(align_of::<StateSample>(), 8);
     assert_eq!(offset_of!(StateSample, seq), 0);
     assert_eq!(offset_of!(StateSample, t_ns), 8);
@@ -22,6 +22,7 @@ fn state_sample_layout() {
     assert_eq!(offset_of!(StateSample, saturated), 18);
     assert_eq!(offset_of!(StateSample, input), 19);
     assert_eq!(offset_of!(StateSample, bus_off), 20);
+    assert_eq!(offset_of!(StateSample, lease), 21);
     assert_eq!(offset_of!(StateSample, bus_errors), 22);
     assert_eq!(offset_of!(StateSample, t_ref), 24);
     assert_eq!(offset_of!(StateSample, x_world), 32);
@@ -39,7 +40,9 @@ fn state_sample_layout() {
     assert_eq!(offset_of!(StateSample, missed_periods), 244);
     assert_eq!(offset_of!(StateSample, input_v), 248);
     assert_eq!(offset_of!(StateSample, input_omega), 256);
-    assert_eq!(type_name::<StateSample>(), "balanced::StateSample.v3");
+    assert_eq!(offset_of!(StateSample, lease_age_us), 264);
+    assert_eq!(offset_of!(StateSample, lease_ms), 268);
+    assert_eq!(type_name::<StateSample>(), "balanced::StateSample.v4");
 }
 
 #[test]
@@ -217,14 +220,21 @@ fn wire_codes_are_pinned_and_unknown_codes_rejected() {
             (18, "MotorStall"),
             (19, "TelemetryStale"),
             (20, "HealthRecovered"),
+            (21, "LeaseExpired"),
         ]
     );
     for code in 0..=u8::MAX {
         match Cause::try_from(code) {
             Ok(c) => assert_eq!(c.code(), code),
-            Err(e) => assert!(code > 20 && e.to_string() == format!("unknown cause code {code}")),
+            Err(e) => assert!(code > 21 && e.to_string() == format!("unknown cause code {code}")),
         }
     }
+    let leases: Vec<(u8, &str)> = LeaseState::ALL
+        .iter()
+        .map(|l| (l.code(), l.name()))
+        .collect();
+    assert_eq!(leases, [(0, "None"), (1, "Held"), (2, "Expired")]);
+    assert!(LeaseState::try_from(3).is_err());
     assert_eq!(CommandKind::try_from(4), Ok(CommandKind::SetVelocity));
     assert!(CommandKind::try_from(0).is_err());
 }

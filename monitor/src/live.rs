@@ -57,6 +57,20 @@ pub struct Snapshot {
     pub health_age_ms: Option<f64>,
 }
 
+/// The velocity lease of a state record: its state, the configured lease and the age of the
+/// last velocity command, e.g. `Held 120 ms of 500 ms`.
+pub fn lease_line(st: &StateRecord) -> String {
+    let age = if st.lease_age_us == ipc_types::NO_VELOCITY_COMMAND {
+        "no velocity command since arming".to_string()
+    } else {
+        format!(
+            "last velocity command {:.0} ms ago",
+            st.lease_age_us as f64 * 1e-3
+        )
+    };
+    format!("{:<8} of {} ms · {age}", st.lease_name, st.lease_ms)
+}
+
 /// The monitor's subscriptions and the newest of everything.
 pub struct Monitor {
     names: ServiceNames,
@@ -336,6 +350,7 @@ pub fn render_text(s: &Snapshot) -> String {
             "errors     x_e {:>8.4} m  y_e {:>8.4} m  δ_e {:>8.4} rad",
             st.x_e, st.y_e, st.delta_e
         );
+        let _ = writeln!(o, "lease      {}", lease_line(st));
         let _ = writeln!(
             o,
             "pitch      θ {:>8.4} rad  θ̇ {:>8.4} rad/s",

@@ -64,6 +64,10 @@ pub struct CsvRow {
     pub x_world_true: Option<f64>,
     pub y_world_true: Option<f64>,
     pub truth_t_ns: Option<u64>,
+    /// The velocity lease after this period (`None`, `Held`, `Expired`) and the time since the
+    /// last velocity command, µs (4294967295: none since arming).
+    pub lease_name: String,
+    pub lease_age_us: u32,
 }
 
 impl CsvRow {
@@ -134,6 +138,8 @@ impl CsvRow {
             x_world_true: truth.map(|t| t.x_world),
             y_world_true: truth.map(|t| t.y_world),
             truth_t_ns: truth.map(|t| t.t_ns),
+            lease_name: s.lease_name,
+            lease_age_us: s.lease_age_us,
         }
     }
 }

@@ -9,8 +9,8 @@
 //! docs included; see [`crate::schema`].
 
 use ipc_types::{
-    Cause, EventSample, LatencySummary, LoopInput, LoopStatsSample, Mode, ObserverSample,
-    StateSample, TruthSample, HISTOGRAM_BUCKETS,
+    Cause, EventSample, LatencySummary, LeaseState, LoopInput, LoopStatsSample, Mode,
+    ObserverSample, StateSample, TruthSample, HISTOGRAM_BUCKETS, NO_VELOCITY_COMMAND,
 };
 use schemars::JsonSchema;
 use serde::{Deserialize, Deserializer, Serialize};
@@ -48,7 +48,7 @@ pub(crate) fn lenient<'de, D: Deserializer<'de>, T: Lenient>(d: D) -> Result<T, 
 
 /// `StateSample` as JSON: robot state and controller internals, every control period.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
-#[schemars(title = "balanced.StateSample.v2")]
+#[schemars(title = "balanced.StateSample.v3")]
 pub struct StateRecord {
     /// Control period counter since the daemon started
     pub seq: u64,
@@ -168,6 +168,29 @@ pub struct StateRecord {
     /// Yaw rate of a SetVelocity input this period, rad/s (0 otherwise)
     #[serde(deserialize_with = "lenient")]
     pub input_omega: f64,
+    /// Velocity lease code after this period (0 None, 1 Held, 2 Expired); 0 in recordings
+    /// from before the lease
+    #[serde(default)]
+    pub lease: u8,
+    /// Velocity lease name
+    #[serde(default = "lease_none")]
+    pub lease_name: String,
+    /// Time since the last accepted velocity command, µs (4294967295: none since arming)
+    #[serde(default = "no_velocity_command")]
+    #[schemars(range(max = u32::MAX))]
+    pub lease_age_us: u32,
+    /// The configured velocity lease, ms (0 in recordings from before the lease)
+    #[serde(default)]
+    #[schemars(range(max = u32::MAX))]
+    pub lease_ms: u32,
+}
+
+fn lease_none() -> String {
+    LeaseState::None.name().to_string()
+}
+
+fn no_velocity_command() -> u32 {
+    NO_VELOCITY_COMMAND
 }
 
 /// `ObserverSample` as JSON: disturbance observer estimates, every control period.
@@ -329,6 +352,13 @@ pub fn input_name(code: u8) -> String {
         .unwrap_or_else(|_| format!("unknown({code})"))
 }
 
+/// The name of a lease state code, or `unknown(N)`.
+pub fn lease_name(code: u8) -> String {
+    LeaseState::try_from(code)
+        .map(|c| c.name().to_string())
+        .unwrap_or_else(|_| format!("unknown({code})"))
+}
+
 /// The name of a cause code, or `unknown(N)`.
 pub fn cause_name(code: u8) -> String {
     Cause::try_from(code)
@@ -397,6 +427,10 @@ impl From<&StateSample> for StateRecord {
             missed_periods: s.missed_periods,
             input_v: s.input_v,
             input_omega: s.input_omega,
+            lease: s.lease,
+            lease_name: lease_name(s.lease),
+            lease_age_us: s.lease_age_us,
+            lease_ms: s.lease_ms,
         }
     }
 }
@@ -412,7 +446,7 @@ impl From<&StateRecord> for StateSample {
             saturated: u8::from(r.saturated),
             input: r.input,
             bus_off: u8::from(r.bus_off),
-            reserved: [0; 1],
+            lease: r.lease,
             bus_errors: r.bus_errors,
             t_ref: r.t_ref,
             x_world: r.x_world,
@@ -446,6 +480,8 @@ impl From<&StateRecord> for StateSample {
             missed_periods: r.missed_periods,
             input_v: r.input_v,
             input_omega: r.input_omega,
+            lease_age_us: r.lease_age_us,
+            lease_ms: r.lease_ms,
         }
     }
 }

@@ -5,8 +5,8 @@
 
 use ipc_types::{
     histogram_bucket, Cause, DriveHealth, EventSample, HealthLevel, HealthSample, LatencySummary,
-    LoopInput, LoopStatsSample, Mode, ObserverSample, StateSample, Text, TruthSample,
-    HISTOGRAM_BUCKETS, NO_SENSOR_FRAME,
+    LeaseState, LoopInput, LoopStatsSample, Mode, ObserverSample, StateSample, Text, TruthSample,
+    HISTOGRAM_BUCKETS, NO_SENSOR_FRAME, NO_VELOCITY_COMMAND,
 };
 use records::{CsvRow, HealthRecord, ObserverRecord, Recorded, StateRecord, TruthRecord};
 
@@ -33,7 +33,12 @@ fn states() -> Vec<StateSample> {
                 }
                 .code(),
                 bus_off: 0,
-                reserved: [0; 1],
+                lease: if k == 1 {
+                    LeaseState::Held
+                } else {
+                    LeaseState::Expired
+                }
+                .code(),
                 bus_errors: k as u16,
                 t_ref: 0.001 * x + 0.1,
                 x_world: 0.123456789 + x,
@@ -67,6 +72,8 @@ fn states() -> Vec<StateSample> {
                 missed_periods: k as u32,
                 input_v: if k == 1 { 0.25 } else { 0.0 },
                 input_omega: if k == 1 { -0.125 } else { 0.0 },
+                lease_age_us: if k == 0 { NO_VELOCITY_COMMAND } else { 1_234 },
+                lease_ms: 500,
             }
         })
         .collect()
@@ -294,6 +301,11 @@ fn csv_header_and_rows_are_byte_identical() {
         writer.serialize(&row).expect("a row serialises");
     }
     let bytes = writer.into_inner().expect("flush");
+    if std::env::var_os("RECORDS_WRITE_GOLDEN").is_some() {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/golden/join.csv");
+        std::fs::write(path, &bytes).expect("write the golden rows");
+        return;
+    }
     assert_eq!(String::from_utf8(bytes).expect("utf-8"), CSV);
 }
 

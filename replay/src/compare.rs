@@ -122,7 +122,7 @@ pub fn period(recorded: &Period, replayed: &PeriodOutput) -> Option<Difference> 
             return Some(d);
         }
     }
-    let Some(state) = replayed.states.first().map(StateRecord::from) else {
+    let Some(mut state) = replayed.states.first().map(StateRecord::from) else {
         return Some(Difference {
             period: seq,
             record: "state".into(),
@@ -131,6 +131,14 @@ pub fn period(recorded: &Period, replayed: &PeriodOutput) -> Option<Difference> 
             replayed: "0".into(),
         });
     };
+    if recorded.state.lease_ms == 0 {
+        // A recording from before the velocity lease (no daemon leases for less than 100 ms)
+        // has none of its fields: they read back as their defaults, and are compared so.
+        state.lease = recorded.state.lease;
+        state.lease_name.clone_from(&recorded.state.lease_name);
+        state.lease_age_us = recorded.state.lease_age_us;
+        state.lease_ms = 0;
+    }
     if let Some(d) = first_field(seq, "state".into(), &recorded.state, &state) {
         return Some(d);
     }

@@ -184,6 +184,31 @@ pub struct ReferenceConfig {
     pub max_yaw_rate_rad_s: f64,
 }
 
+/// Operators' velocity commands (`[commands]`): how long one holds, how fast it is reached.
+/// The section is optional so that a configuration without it gets the shipped lease, never an
+/// unlimited one; its bounds are the daemon's (`daemon::config`).
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CommandsConfig {
+    /// A non-zero velocity command stops holding this long after it came unless another one
+    /// renews it, ms: the reference then comes to rest.
+    pub velocity_lease_ms: f64,
+    /// A commanded v_r is reached at no more than this, m/s².
+    pub accel_limit_m_s2: f64,
+    /// A commanded ω_r is reached at no more than this, rad/s².
+    pub yaw_accel_limit_rad_s2: f64,
+}
+
+impl Default for CommandsConfig {
+    fn default() -> Self {
+        Self {
+            velocity_lease_ms: 500.0,
+            accel_limit_m_s2: 0.5,
+            yaw_accel_limit_rad_s2: 1.0,
+        }
+    }
+}
+
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct IpcConfig {
@@ -207,6 +232,7 @@ pub struct DaemonSections {
     pub imu: ImuConfig,
     pub safety: SafetyConfig,
     pub reference: ReferenceConfig,
+    pub commands: CommandsConfig,
     pub ipc: IpcConfig,
     pub health: HealthConfig,
     /// `[commission]`: only `balanced commission` needs it.
@@ -233,6 +259,8 @@ pub(crate) struct DaemonFile {
     imu: ImuConfig,
     safety: SafetyConfig,
     reference: ReferenceConfig,
+    #[serde(default)]
+    commands: CommandsConfig,
     ipc: IpcConfig,
     health: HealthConfig,
     #[serde(default)]
@@ -248,6 +276,7 @@ impl From<DaemonFile> for DaemonSections {
             imu: f.imu,
             safety: f.safety,
             reference: f.reference,
+            commands: f.commands,
             ipc: f.ipc,
             health: f.health,
             commission: f.commission,

@@ -24,6 +24,7 @@ pub const DAEMON_SECTIONS: &[&str] = &[
     "imu",
     "safety",
     "reference",
+    "commands",
     "ipc",
     "health",
     "commission",

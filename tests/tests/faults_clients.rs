@@ -286,8 +286,9 @@ fn bad_commands_are_rejected_with_the_reason_and_the_loop_goes_on() {
             .all(|s| s.mode == Mode::Running.code()),
         "rejected commands disturbed the loop"
     );
+    // Reached within the acceleration limit, held for its lease (it is not renewed here).
     assert!(
-        rec.states.last().unwrap().v_ref == 0.3,
+        rec.states.iter().any(|s| s.v_ref == 0.3),
         "the accepted velocity is tracked"
     );
 

@@ -37,6 +37,14 @@ pub const EXCITATION_HZ: RangeInclusive<f64> = 0.01..=10.0;
 pub const EXCITATION_SWEEP_S: RangeInclusive<f64> = 1.0..=600.0;
 /// Fade-in, s.
 pub const EXCITATION_FADE_IN_S: RangeInclusive<f64> = 0.0..=60.0;
+/// `commands.velocity_lease_ms`: at least 100 ms (five renewals of a 20 Hz teleop stream may
+/// be lost before the robot stops), at most 2 s (an operator who is gone is noticed before the
+/// robot has gone far: 2 s at the fastest reference is 6 m, at the shipped 0.5 m/s 1 m).
+pub const VELOCITY_LEASE_MS: RangeInclusive<f64> = 100.0..=2000.0;
+/// `commands.accel_limit_m_s2`: the robot leans about atan(a/g) to follow it (2 m/s²: 12°).
+pub const COMMAND_ACCEL_M_S2: RangeInclusive<f64> = 0.05..=2.0;
+/// `commands.yaw_accel_limit_rad_s2`.
+pub const COMMAND_YAW_ACCEL_RAD_S2: RangeInclusive<f64> = 0.1..=10.0;
 /// Loop statistics interval, ms.
 pub const STATS_INTERVAL_MS: RangeInclusive<f64> = 10.0..=10_000.0;
 /// `ipc.recorder_wait_ms`: the daemon reports ready only after it, so it stays well inside

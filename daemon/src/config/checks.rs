@@ -243,6 +243,25 @@ pub(super) fn validate_fields(
         bounds::RECORDER_WAIT_MS,
         "ms",
     )?;
+    let c = &file.commands;
+    within(
+        "commands.velocity_lease_ms",
+        c.velocity_lease_ms,
+        bounds::VELOCITY_LEASE_MS,
+        "ms",
+    )?;
+    within(
+        "commands.accel_limit_m_s2",
+        c.accel_limit_m_s2,
+        bounds::COMMAND_ACCEL_M_S2,
+        "m/s²",
+    )?;
+    within(
+        "commands.yaw_accel_limit_rad_s2",
+        c.yaw_accel_limit_rad_s2,
+        bounds::COMMAND_YAW_ACCEL_RAD_S2,
+        "rad/s²",
+    )?;
     super::health::validate(&file.health, d.motor_torque_max_nm)?;
     Ok(())
 }

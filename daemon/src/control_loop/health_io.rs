@@ -3,7 +3,7 @@
 //! Fixed-size copies only, like the rest of the cycle.
 
 use drivers::{CanBus, Message, Wheel};
-use ipc_types::{Cause, DriveHealth, EventSample, HealthSample, Mode, Text};
+use ipc_types::{Cause, DriveHealth, HealthSample, Mode, Text};
 
 use super::{ControlLoop, Sink};
 use crate::health::{HealthDecision, Telemetry};
@@ -60,29 +60,15 @@ impl<B: CanBus> ControlLoop<B> {
         refused_velocity: bool,
         sink: &mut impl Sink,
     ) {
-        let mode = self.safety.mode().code();
-        let mut tell = |lp: &mut Self, cause: Cause, detail: Text| {
-            sink.event(&EventSample {
-                seq: lp.event_seq,
-                t_ns: now,
-                from: mode,
-                to: mode,
-                cause: cause.code(),
-                reserved: [0; 5],
-                detail,
-            });
-            lp.event_seq += 1;
-        };
+        let mode = self.safety.mode();
         if let Some((cause, detail)) = health.event {
-            tell(self, cause, detail);
+            self.event(now, mode, mode, cause, detail, sink);
         }
         if refused_velocity {
             let cause = health.tracking_blocked.unwrap_or(Cause::LowBattery);
-            tell(
-                self,
-                cause,
-                Text::new("velocity command refused: tracking stopped until health recovers"),
-            );
+            let detail =
+                Text::new("velocity command refused: tracking stopped until health recovers");
+            self.event(now, mode, mode, cause, detail, sink);
         }
     }
 

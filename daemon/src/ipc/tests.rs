@@ -125,6 +125,7 @@ fn arm_is_refused_with_the_reason_while_another_controller_is_heard() {
         }),
         arm_blocked: None,
         tracking_blocked: None,
+        lease_blocks: false,
     });
     assert_eq!(status.mode(), Mode::Init);
     let (r, input) = decide(
@@ -179,6 +180,7 @@ fn health_blocks_arming_and_velocity_commands_with_the_cause() {
         foreign: None,
         arm_blocked: arm,
         tracking_blocked: tracking,
+        lease_blocks: false,
     };
     status.publish(&outcome(Mode::Disarmed, Some(Cause::LowBattery), None));
     let arm = req(CommandKind::Arm.code(), 0.0, 0.0);
@@ -186,7 +188,7 @@ fn health_blocks_arming_and_velocity_commands_with_the_cause() {
         &arm,
         status.mode(),
         status.arm_refusal(0),
-        status.velocity_refusal(),
+        status.velocity_refusal(0.2, 0.0),
         &bounds(),
     );
     assert_eq!((r.accepted, input), (0, None));
@@ -200,7 +202,7 @@ fn health_blocks_arming_and_velocity_commands_with_the_cause() {
         &go,
         status.mode(),
         status.arm_refusal(0),
-        status.velocity_refusal(),
+        status.velocity_refusal(0.2, 0.0),
         &bounds(),
     );
     assert_eq!((r.accepted, input), (0, None));
@@ -214,7 +216,7 @@ fn health_blocks_arming_and_velocity_commands_with_the_cause() {
         &disarm,
         status.mode(),
         None,
-        status.velocity_refusal(),
+        status.velocity_refusal(0.2, 0.0),
         &bounds(),
     );
     assert_eq!(r.accepted, 1);
@@ -223,11 +225,51 @@ fn health_blocks_arming_and_velocity_commands_with_the_cause() {
         &go,
         status.mode(),
         None,
-        status.velocity_refusal(),
+        status.velocity_refusal(0.2, 0.0),
         &bounds(),
     );
     assert_eq!(
         (r.accepted, input),
         (1, Some(Input::SetVelocity { v: 0.2, omega: 0.0 }))
     );
+}
+
+#[test]
+fn after_an_expired_lease_only_a_stop_passes_until_the_reference_is_at_rest() {
+    let status = LoopStatus::new(500_000_000);
+    let mut outcome = CycleOutcome {
+        mode: Mode::Running,
+        exit: false,
+        foreign: None,
+        arm_blocked: None,
+        tracking_blocked: None,
+        lease_blocks: true,
+    };
+    status.publish(&outcome);
+    let ask = |v: f64, omega: f64| {
+        decide(
+            &req(CommandKind::SetVelocity.code(), v, omega),
+            status.mode(),
+            None,
+            status.velocity_refusal(v, omega),
+            &bounds(),
+        )
+    };
+    let (r, input) = ask(0.3, 0.0);
+    assert_eq!((r.accepted, input), (0, None));
+    assert_eq!(
+        r.reason.as_str(),
+        "velocity lease expired: coming to rest; commands resume once at rest"
+    );
+    let (r, _) = ask(0.0, 0.2);
+    assert_eq!(r.accepted, 0, "a turn on the spot is motion too");
+    let (r, input) = ask(0.0, 0.0);
+    assert_eq!(
+        (r.accepted, input),
+        (1, Some(Input::SetVelocity { v: 0.0, omega: 0.0 }))
+    );
+    outcome.lease_blocks = false;
+    status.publish(&outcome);
+    let (r, _) = ask(0.3, 0.0);
+    assert_eq!(r.accepted, 1, "{}", r.reason);
 }
