@@ -337,10 +337,25 @@ fn a_wrong_gear_ratio_is_caught_by_the_pulse() {
         &run,
         &bench,
         &[
-            ("right wheel torque pulse: τ/Jr", "drives.gear_ratio = 1.0"),
-            ("left wheel torque pulse: τ/Jr", "drives.gear_ratio = 1.0"),
+            ("right wheel torque pulse: τ/Jr", "drives.gear_ratio = "),
+            ("left wheel torque pulse: τ/Jr", "drives.gear_ratio = "),
         ],
     );
+    // The ratio it suggests is the simulator's 1.0, within what the fit of a pulse sampled by a
+    // loaded machine gives (0.97–1.00 seen).
+    for check in [
+        "right wheel torque pulse: τ/Jr",
+        "left wheel torque pulse: τ/Jr",
+    ] {
+        let row = run.row(check);
+        let suggested: f64 = row
+            .split("drives.gear_ratio = ")
+            .nth(1)
+            .and_then(|rest| rest.split_whitespace().next())
+            .and_then(|x| x.parse().ok())
+            .unwrap_or_else(|| panic!("{check}: no suggested ratio in {row:?}"));
+        assert!((suggested - 1.0).abs() <= 0.05, "{check}: {row}");
+    }
 }
 
 #[test]
