@@ -2,11 +2,16 @@
 
 use std::time::{Duration, Instant};
 
-use ipc_types::services::open_command_service;
+use iceoryx2::port::client::Client;
+use iceoryx2::prelude::*;
+use ipc_types::services::{open_command_service, Svc};
 use ipc_types::{CommandKind, CommandRequest, CommandResponse, IpcError, ServiceNames};
 
 use crate::tap::client_node;
 use crate::MonitorError;
+
+/// A client port of the command service.
+pub type CommandClient = Client<Svc, CommandRequest, (), CommandResponse, ()>;
 
 /// A request for `kind`; `v`, `omega` are used by [`CommandKind::SetVelocity`] only.
 pub fn request(kind: CommandKind, v: f64, omega: f64) -> CommandRequest {
@@ -18,14 +23,10 @@ pub fn request(kind: CommandKind, v: f64, omega: f64) -> CommandRequest {
     }
 }
 
-/// Sends `req` to the daemon with `prefix` and waits up to `timeout` for its answer.
-pub fn send(
-    prefix: &str,
-    req: CommandRequest,
-    timeout: Duration,
-) -> Result<CommandResponse, MonitorError> {
+/// A node (named `kind-<pid>`) and a client of the command service of the daemon with `prefix`.
+pub fn open_client(prefix: &str, kind: &str) -> Result<(Node<Svc>, CommandClient), MonitorError> {
     let names = ServiceNames::new(prefix)?;
-    let node = client_node("balanced-ctl")?;
+    let node = client_node(kind)?;
     let service = open_command_service(&node, &names).map_err(|e| match e {
         IpcError::NotRunning { .. } => MonitorError::NotRunning {
             prefix: prefix.to_string(),
@@ -39,6 +40,16 @@ pub fn send(
             service: names.command(),
             detail: format!("{e:?}"),
         })?;
+    Ok((node, client))
+}
+
+/// Sends `req` to the daemon with `prefix` and waits up to `timeout` for its answer.
+pub fn send(
+    prefix: &str,
+    req: CommandRequest,
+    timeout: Duration,
+) -> Result<CommandResponse, MonitorError> {
+    let (_node, client) = open_client(prefix, "balanced-ctl")?;
     let pending = client.send_copy(req).map_err(|e| MonitorError::Command {
         detail: format!("sending the request: {e:?}"),
     })?;

@@ -10,6 +10,7 @@ pub mod command;
 pub mod config_tap;
 pub mod csv_join;
 pub mod decoded;
+pub mod drive;
 pub mod health_view;
 pub mod live;
 pub mod mcap_out;

@@ -171,6 +171,16 @@ impl Monitor {
         Ok(())
     }
 
+    /// The newest state sample.
+    pub fn last_state(&self) -> Option<&StateSample> {
+        self.last_state.as_ref()
+    }
+
+    /// The newest health sample.
+    pub fn last_health(&self) -> Option<&HealthSample> {
+        self.last_health.as_ref()
+    }
+
     /// True when a state and a loop-statistics sample have arrived.
     pub fn has_essentials(&self) -> bool {
         self.last_state.is_some() && self.last_stats.is_some()

@@ -1,6 +1,7 @@
 //! balanced-monitor: a live terminal view of a running balanced daemon, and its command client.
 //!
-//! Exit codes: 0 success (command accepted), 1 no daemon / error, 2 usage, 3 command rejected.
+//! Exit codes: 0 success (command accepted), 1 no daemon / error, 2 usage (or `drive` without a
+//! terminal), 3 command rejected.
 
 use std::io::Write;
 use std::process::ExitCode;
@@ -11,6 +12,7 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 use ipc_types::{CommandKind, Mode, DEFAULT_PREFIX};
+use monitor::drive::options::DriveArgs;
 use monitor::live::{render_text, Monitor};
 use monitor::{command, MonitorError};
 
@@ -18,7 +20,7 @@ use monitor::{command, MonitorError};
 #[command(
     name = "balanced-monitor",
     version,
-    about = "Live view of a running balanced daemon; `command` sends it a command"
+    about = "Live view of a running balanced daemon; `command` sends it a command, `drive` drives it"
 )]
 struct Cli {
     /// Instance prefix of the daemon's services (its config's ipc.prefix).
@@ -49,6 +51,9 @@ enum Cmd {
         #[arg(long, global = true, default_value_t = 2000)]
         timeout_ms: u64,
     },
+    /// Drive the robot from the keyboard (a terminal) or a gamepad (--gamepad), at most 20
+    /// velocity commands a second while asked to move (docs/teleop.md).
+    Drive(DriveArgs),
 }
 
 #[derive(Subcommand, Debug)]
@@ -75,13 +80,15 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match &cli.command {
         Some(Cmd::Command { what, timeout_ms }) => run_command(&cli.prefix, what, *timeout_ms),
+        Some(Cmd::Drive(args)) => monitor::drive::run::run(&cli.prefix, args),
         None if cli.once => once(&cli.prefix, cli.json),
         None => live(&cli.prefix, Duration::from_millis(cli.interval_ms)),
     };
     match result {
         Ok(code) => code,
         Err(e) => {
-            eprintln!("balanced-monitor: {e:#}");
+            // A closed stderr (a hung-up terminal) is no reason to panic.
+            let _ = writeln!(std::io::stderr(), "balanced-monitor: {e:#}");
             ExitCode::from(1)
         }
     }
@@ -184,7 +191,7 @@ mod tests {
                 .unwrap_or_else(|e| panic!("{args:?}: {e}"));
         match cli.command {
             Some(Cmd::Command { what, timeout_ms }) => (cli.prefix, what, timeout_ms),
-            None => panic!("{args:?}: no command"),
+            _ => panic!("{args:?}: no command"),
         }
     }
 

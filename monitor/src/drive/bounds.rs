@@ -1,0 +1,95 @@
+//! The daemon's own bounds on velocity commands, read from the configuration it publishes on
+//! `{prefix}/config`: `drive` never asks for more than these (the daemon would refuse it).
+
+use std::time::{Duration, Instant};
+
+use ipc_types::services::open_config_service;
+use ipc_types::{IpcError, ServiceNames};
+
+use crate::tap::client_node;
+use crate::MonitorError;
+
+/// What the daemon's configuration says; `None` where it does not say (an older daemon, a key
+/// left at its default).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct DaemonBounds {
+    /// `reference.max_speed_m_s`
+    pub max_speed: Option<f64>,
+    /// `reference.max_yaw_rate_rad_s`
+    pub max_yaw_rate: Option<f64>,
+    /// `commands.accel_limit_m_s2`
+    pub accel: Option<f64>,
+    /// `commands.yaw_accel_limit_rad_s2`
+    pub yaw_accel: Option<f64>,
+    /// `commands.velocity_lease_ms`
+    pub lease_ms: Option<f64>,
+}
+
+impl DaemonBounds {
+    /// From the configuration document the daemon publishes (TOML: `sha256` and `[[files]]`
+    /// with `path` and `text`, the main configuration first).
+    pub fn from_document(document: &str) -> Result<Self, String> {
+        let doc: toml::Table = toml::from_str(document).map_err(|e| e.to_string())?;
+        let main = doc
+            .get("files")
+            .and_then(|f| f.as_array())
+            .and_then(|f| f.first())
+            .and_then(|f| f.get("text"))
+            .and_then(|t| t.as_str())
+            .ok_or("no [[files]] with a text")?;
+        let config: toml::Table = toml::from_str(main).map_err(|e| e.to_string())?;
+        let number = |section: &str, key: &str| {
+            let v = config.get(section)?.get(key)?;
+            v.as_float()
+                .or_else(|| v.as_integer().map(|i| i as f64))
+                .filter(|x| x.is_finite() && *x > 0.0)
+        };
+        Ok(Self {
+            max_speed: number("reference", "max_speed_m_s"),
+            max_yaw_rate: number("reference", "max_yaw_rate_rad_s"),
+            accel: number("commands", "accel_limit_m_s2"),
+            yaw_accel: number("commands", "yaw_accel_limit_rad_s2"),
+            lease_ms: number("commands", "velocity_lease_ms"),
+        })
+    }
+
+    /// The bounds of the daemon with `prefix`, waiting up to `timeout` for its configuration;
+    /// `None` when it publishes none (or not in time).
+    pub fn fetch(prefix: &str, timeout: Duration) -> Result<Option<Self>, MonitorError> {
+        let names = ServiceNames::new(prefix)?;
+        let node = client_node("balanced-drive-config")?;
+        let factory = match open_config_service(&node, &names) {
+            Ok(f) => f,
+            Err(IpcError::NotRunning { .. }) => return Ok(None),
+            Err(e) => return Err(e.into()),
+        };
+        let subscriber = factory
+            .subscriber_builder()
+            .create()
+            .map_err(|e| IpcError::Port {
+                service: names.config(),
+                detail: format!("{e:?}"),
+            })?;
+        let deadline = Instant::now() + timeout;
+        while Instant::now() < deadline {
+            match subscriber.receive() {
+                Ok(Some(sample)) => {
+                    let text = String::from_utf8_lossy(sample.payload());
+                    return Self::from_document(&text).map(Some).map_err(|detail| {
+                        MonitorError::Command {
+                            detail: format!("the daemon's configuration sample: {detail}"),
+                        }
+                    });
+                }
+                Ok(None) => std::thread::sleep(Duration::from_millis(5)),
+                Err(e) => {
+                    return Err(MonitorError::Receive {
+                        service: "config",
+                        detail: format!("{e:?}"),
+                    })
+                }
+            }
+        }
+        Ok(None)
+    }
+}
