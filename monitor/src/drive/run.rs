@@ -221,6 +221,11 @@ impl Drive<'_> {
                 panic!("--panic-after-ms: the panic path, on request");
             }
             if tty {
+                // A hung-up terminal is no terminal any more (its ioctls fail): the link
+                // dropped, whether or not SIGHUP came.
+                if !io::stdin().is_terminal() {
+                    return End::Failed(anyhow::anyhow!("the terminal hung up"));
+                }
                 match self.keys(now) {
                     Ok(Some(end)) => return end,
                     Ok(None) => {}
@@ -289,7 +294,11 @@ impl Drive<'_> {
 
     /// Takes every waiting terminal event.
     fn keys(&mut self, now: Instant) -> io::Result<Option<End>> {
-        while event::poll(Duration::ZERO)? {
+        // A bounded batch, so that the loop goes on sending under a flood of keys.
+        for _ in 0..64 {
+            if !event::poll(Duration::ZERO)? {
+                break;
+            }
             let action = match event::read()? {
                 Event::Key(k) => action_of(&k),
                 Event::FocusLost => {
