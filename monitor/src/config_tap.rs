@@ -77,29 +77,34 @@ impl ConfigTap {
         Ok(true)
     }
 
+    /// The configuration's text once it has arrived (not yet UTF-8-checked: the bytes).
+    pub fn receive(&self) -> Result<Option<Vec<u8>>, MonitorError> {
+        let Some(subscriber) = &self.subscriber else {
+            return Ok(None);
+        };
+        match subscriber.receive() {
+            Ok(Some(sample)) => Ok(Some(sample.payload().to_vec())),
+            Ok(None) => Ok(None),
+            Err(e) => Err(MonitorError::Receive {
+                service: "config",
+                detail: format!("{e:?}"),
+            }),
+        }
+    }
+
     /// Stores the configuration once it has arrived; returns its SHA-256 when stored now.
     pub fn drain(
         &mut self,
         mcap: &McapWriterHandle<BufWriter<File>>,
         log_time: u64,
     ) -> Result<Option<String>, MonitorError> {
-        let Some(subscriber) = &self.subscriber else {
+        let Some(bytes) = self.receive()? else {
             return Ok(None);
-        };
-        let sample = match subscriber.receive() {
-            Ok(Some(sample)) => sample,
-            Ok(None) => return Ok(None),
-            Err(e) => {
-                return Err(MonitorError::Receive {
-                    service: "config",
-                    detail: format!("{e:?}"),
-                })
-            }
         };
         let bad = |detail: String| MonitorError::Mcap {
             detail: format!("the daemon's configuration sample: {detail}"),
         };
-        let text = std::str::from_utf8(sample.payload()).map_err(|e| bad(e.to_string()))?;
+        let text = std::str::from_utf8(&bytes).map_err(|e| bad(e.to_string()))?;
         let (sha256, files) = describe(text).map_err(bad)?;
         let write = |e: foxglove::FoxgloveError| MonitorError::Mcap {
             detail: format!("writing the configuration: {e}"),

@@ -109,14 +109,7 @@ fn drive(system: &System, log: &str, device: Option<&Path>) -> Proc {
 }
 
 fn wait_for_log(p: &Proc, needle: &str, timeout: Duration) -> bool {
-    let deadline = Instant::now() + timeout;
-    while Instant::now() < deadline {
-        if p.log().contains(needle) {
-            return true;
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    false
+    wait_for(timeout, || p.log().contains(needle))
 }
 
 /// Keeps the gamepad talking (a still stick says nothing, and silence stops the drive) with

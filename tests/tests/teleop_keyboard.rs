@@ -126,14 +126,7 @@ impl Drive {
     }
 
     fn wait_for_screen(&self, needle: &str, timeout: Duration) -> bool {
-        let deadline = Instant::now() + timeout;
-        while Instant::now() < deadline {
-            if self.text().contains(needle) {
-                return true;
-            }
-            std::thread::sleep(Duration::from_millis(20));
-        }
-        false
+        wait_for(timeout, || self.text().contains(needle))
     }
 
     /// Writes `bytes` as typed; the CLOCK_MONOTONIC time just before.

@@ -3,9 +3,9 @@
 
 use std::time::{Duration, Instant};
 
-use ipc_types::services::open_config_service;
-use ipc_types::{IpcError, ServiceNames};
+use ipc_types::ServiceNames;
 
+use crate::config_tap::ConfigTap;
 use crate::tap::client_node;
 use crate::MonitorError;
 
@@ -58,37 +58,22 @@ impl DaemonBounds {
     pub fn fetch(prefix: &str, timeout: Duration) -> Result<Option<Self>, MonitorError> {
         let names = ServiceNames::new(prefix)?;
         let node = client_node("balanced-drive-config")?;
-        let factory = match open_config_service(&node, &names) {
-            Ok(f) => f,
-            Err(IpcError::NotRunning { .. }) => return Ok(None),
-            Err(e) => return Err(e.into()),
-        };
-        let subscriber = factory
-            .subscriber_builder()
-            .create()
-            .map_err(|e| IpcError::Port {
-                service: names.config(),
-                detail: format!("{e:?}"),
-            })?;
+        let mut tap = ConfigTap::default();
+        if !tap.retry(&node, &names)? {
+            return Ok(None);
+        }
         let deadline = Instant::now() + timeout;
         while Instant::now() < deadline {
-            match subscriber.receive() {
-                Ok(Some(sample)) => {
-                    let text = String::from_utf8_lossy(sample.payload());
-                    return Self::from_document(&text).map(Some).map_err(|detail| {
-                        MonitorError::Command {
-                            detail: format!("the daemon's configuration sample: {detail}"),
-                        }
-                    });
-                }
-                Ok(None) => std::thread::sleep(Duration::from_millis(5)),
-                Err(e) => {
-                    return Err(MonitorError::Receive {
+            if let Some(bytes) = tap.receive()? {
+                let text = String::from_utf8_lossy(&bytes);
+                return Self::from_document(&text).map(Some).map_err(|detail| {
+                    MonitorError::Receive {
                         service: "config",
-                        detail: format!("{e:?}"),
-                    })
-                }
+                        detail: format!("the daemon's configuration: {detail}"),
+                    }
+                });
             }
+            std::thread::sleep(Duration::from_millis(5));
         }
         Ok(None)
     }

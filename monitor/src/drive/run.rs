@@ -157,9 +157,10 @@ pub fn run(prefix: &str, args: &DriveArgs) -> Result<ExitCode> {
         sender: Sender::new(limits, SEND_PERIOD),
         stream,
         enhanced: terminal.as_ref().is_some_and(|t| t.enhanced),
+        tty: terminal.is_some(),
         message: None,
     };
-    let end = drive.run(terminal.is_some(), &signal);
+    let end = drive.run(&signal);
 
     // Every way out: zero first, then the terminal.
     drive
@@ -202,11 +203,22 @@ struct Drive<'a> {
     sender: Sender,
     stream: CommandStream,
     enhanced: bool,
+    /// The screen is drawn (otherwise a status line a second, and messages on stderr).
+    tty: bool,
     message: Option<String>,
 }
 
 impl Drive<'_> {
-    fn run(&mut self, tty: bool, signal: &AtomicUsize) -> End {
+    /// Shows `text` on the screen, or says it without one.
+    fn note(&mut self, text: String) {
+        if !self.tty {
+            say(&text);
+        }
+        self.message = Some(text);
+    }
+
+    fn run(&mut self, signal: &AtomicUsize) -> End {
+        let tty = self.tty;
         let mut out = io::stdout();
         let mut last_draw: Option<Instant> = None;
         let mut last_refresh = Instant::now();
@@ -318,7 +330,7 @@ impl Drive<'_> {
                     }
                     let zero = self.sender.stop_now(now);
                     self.stream.send(CommandKind::SetVelocity, zero, now);
-                    self.message = Some("stop: zero velocity sent".into());
+                    self.note("stop: zero velocity sent".into());
                 }
                 (Action::EStop, input) => {
                     if let Input::Keys(keys) = input {
@@ -339,7 +351,7 @@ impl Drive<'_> {
     fn estop(&mut self, now: Instant) {
         self.sender.stop_now(now);
         self.stream.send(CommandKind::EStop, Twist::ZERO, now);
-        self.message = Some("E-STOP sent: the drives idle; arm again to balance".into());
+        self.note("E-STOP sent: the drives idle; arm again to balance".into());
     }
 
     fn gamepad(&mut self, now: Instant) -> Result<(), super::gamepad::GamepadError> {
@@ -352,11 +364,11 @@ impl Drive<'_> {
                 PadAction::EStop => self.estop(now),
                 PadAction::EnableReleased => {
                     self.sender.cut();
-                    self.message = Some("enable released: zero".into());
+                    self.note("enable released: zero".into());
                 }
                 PadAction::Silent => {
                     self.sender.cut();
-                    self.message = Some(format!(
+                    self.note(format!(
                         "the gamepad said nothing for {} ms with enable held: zero; \
                          press enable again to drive",
                         silence.as_millis()

@@ -4,7 +4,7 @@
 
 #![allow(dead_code)]
 
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use e2e::*;
 use ipc_types::{LoopInput, Mode, StateSample, TruthSample};
@@ -146,4 +146,16 @@ pub fn lease_stop_bound_s(system: &System, v_ref: f64) -> f64 {
     let lease_s = config_number(system, "velocity_lease_ms").unwrap_or(500.0) * 1e-3;
     let decel = config_number(system, "stop_decel_m_s2").expect("health.stop_decel_m_s2");
     1.1 * (lease_s + v_ref.abs() / decel)
+}
+
+/// Waits up to `timeout` for `cond`.
+pub fn wait_for(timeout: Duration, cond: impl Fn() -> bool) -> bool {
+    let deadline = Instant::now() + timeout;
+    while Instant::now() < deadline {
+        if cond() {
+            return true;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    false
 }
