@@ -10,7 +10,6 @@ use monitor::drive::bounds::DaemonBounds;
 use monitor::drive::gamepad::{AxisRange, Mapping, PadAction, PadState};
 use monitor::drive::keyboard::{action_of, Action, HoldTimes, Key, KeyHold};
 use monitor::drive::sender::{ramp, Sender, SEND_PERIOD};
-use monitor::drive::ui::describe_lease;
 use monitor::drive::{Limits, Twist};
 
 const LIMITS: Limits = Limits {
@@ -407,17 +406,4 @@ fn the_daemons_bounds_come_from_its_configuration_and_cap_the_limits() {
     );
     assert_eq!(LIMITS.within(&DaemonBounds::default()), LIMITS);
     assert!(DaemonBounds::from_document("sha256 = 1").is_err());
-}
-
-#[test]
-fn the_lease_is_described_with_its_age() {
-    assert_eq!(
-        describe_lease(1, 20_000, 500),
-        "held, 20 ms old (lease 500 ms)"
-    );
-    assert_eq!(
-        describe_lease(0, u32::MAX, 500),
-        "none, never commanded (lease 500 ms)"
-    );
-    assert!(describe_lease(2, 600_000, 500).starts_with("EXPIRED, 600 ms old"));
 }

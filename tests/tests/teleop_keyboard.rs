@@ -41,6 +41,11 @@ impl Drive {
     /// Starts it; the terminal answers the keyboard-protocol query as a terminal without the
     /// kitty protocol does (device attributes only), so key releases never come.
     fn start(prefix: &str, extra: &[&str]) -> Self {
+        Self::start_as(prefix, extra, false)
+    }
+
+    /// [`Drive::start`]; with `kitty` the terminal says it speaks the kitty keyboard protocol.
+    fn start_as(prefix: &str, extra: &[&str], kitty: bool) -> Self {
         let pair = native_pty_system()
             .openpty(PtySize {
                 rows: 40,
@@ -88,7 +93,12 @@ impl Drive {
                 if !answered && out.windows(3).any(|x| x == b"\x1b[c") {
                     answered = true;
                     if let Some(w) = w.lock().unwrap().as_mut() {
-                        let _ = w.write_all(b"\x1b[?62;22c");
+                        let answer: &[u8] = if kitty {
+                            b"\x1b[?0u\x1b[?62;22c"
+                        } else {
+                            b"\x1b[?62;22c"
+                        };
+                        let _ = w.write_all(answer);
                         let _ = w.flush();
                     }
                 }
@@ -364,7 +374,11 @@ fn a_held_key_drives_letting_go_brings_it_to_rest_and_without_a_terminal_nothing
                 .take_while(|s| s.t_ns > t_key)
                 .any(|s| s.v_ref != 0.0)
         });
-        assert!(moved, "trial {trial}: the reference did not move");
+        assert!(
+            moved,
+            "trial {trial}: the reference did not move\n{}",
+            drive.tail()
+        );
         let rec = collector.snapshot();
         let first = rec
             .states
@@ -404,8 +418,54 @@ fn a_held_key_drives_letting_go_brings_it_to_rest_and_without_a_terminal_nothing
     );
     assert!(
         text.contains("quit: zero velocity sent and accepted"),
-        "{text}"
+        "{}",
+        drive.tail()
     );
+
+    // A terminal with the kitty keyboard protocol: press, repeats and a release as escape
+    // codes; the release starts the ramp down at once, with no hold timeout.
+    let drive = Drive::start_as(&prefix, &[], true);
+    assert!(
+        drive.wait_for_screen("(key releases reported)", Duration::from_secs(5)),
+        "the protocol was not taken up\n{}",
+        drive.tail()
+    );
+    assert!(
+        drive.text().contains("\x1b[>11u"),
+        "flags 1 | 2 | 8 not pushed"
+    );
+    drive.type_bytes(b"\x1b[119u");
+    let t0 = Instant::now();
+    while t0.elapsed() < Duration::from_millis(2000) {
+        std::thread::sleep(REPEAT_INTERVAL);
+        drive.type_bytes(b"\x1b[119;1:2u");
+    }
+    let rec = collector.snapshot();
+    assert!(
+        rec.states.last().unwrap().v_ref > 0.25,
+        "kitty: did not drive"
+    );
+    let t_release = drive.type_bytes(b"\x1b[119;1:3u");
+    assert!(
+        wait_for_rest(
+            &collector,
+            Duration::from_secs(8),
+            Duration::from_millis(500)
+        ),
+        "kitty: not at rest after the release\n{}",
+        drive.tail()
+    );
+    let rec = collector.snapshot();
+    print_stop("kitty release", &stop_after(&rec, t_release));
+    let inputs = velocity_inputs(&rec, t_release, u64::MAX);
+    let at_max = inputs.iter().filter(|i| i.1 >= 0.3 - 1e-9).count();
+    // Without release events the key would stay held 150 ms more: three commands at 0.3.
+    assert!(
+        at_max <= 1,
+        "kitty: {at_max} commands at the maximum after the release"
+    );
+    assert_eq!(inputs.last().map(|i| (i.1, i.2)), Some((0.0, 0.0)));
+    drive.type_bytes(b"\x1b[113u");
     drop(system);
 }
 

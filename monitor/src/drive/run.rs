@@ -289,10 +289,13 @@ impl Drive<'_> {
                 Input::Keys(_) => POLL_KEYS,
                 Input::Pad(_) => POLL_GAMEPAD,
             };
-            let wait = self
-                .sender
-                .next_due()
-                .map_or(wait, |t| wait.min(t.saturating_duration_since(now)));
+            // Until the next command while streaming; never zero: crossterm reads the terminal
+            // only in a poll that may wait.
+            let wait = match self.sender.next_due() {
+                Some(t) if self.sender.is_streaming() => wait.min(t.saturating_duration_since(now)),
+                _ => wait,
+            }
+            .max(Duration::from_millis(1));
             if tty {
                 // Wakes as soon as a key arrives.
                 if let Err(e) = event::poll(wait) {

@@ -10,31 +10,12 @@ use crossterm::style::Print;
 use crossterm::terminal::{Clear, ClearType};
 use ipc_types::{Cause, HealthLevel, HealthSample, Mode, StateSample};
 
+use records::StateRecord;
+
 use super::bounds::DaemonBounds;
 use super::client::CommandStream;
 use super::{Limits, Twist};
-
-/// The lease fields of a state sample: (state code, age µs, configured ms). `None` from a
-/// daemon that publishes no lease.
-pub fn lease_of(_state: &StateSample) -> Option<(u8, u32, u32)> {
-    None
-}
-
-/// The lease as text: `held, 20 ms old (lease 500 ms)`.
-pub fn describe_lease(code: u8, age_us: u32, lease_ms: u32) -> String {
-    let state = match code {
-        0 => "none",
-        1 => "held",
-        2 => "EXPIRED",
-        _ => "unknown",
-    };
-    let age = if age_us == u32::MAX {
-        "never commanded".to_string()
-    } else {
-        format!("{:.0} ms old", f64::from(age_us) * 1e-3)
-    };
-    format!("{state}, {age} (lease {lease_ms} ms)")
-}
+use crate::live::lease_line;
 
 /// Everything on the screen.
 pub struct View<'a> {
@@ -87,12 +68,7 @@ pub fn lines(v: &View) -> Vec<String> {
                 "reference v {:>+7.3} m/s   ω {:>+7.3} rad/s",
                 s.v_ref, s.omega_ref
             ));
-            o.push(format!(
-                "lease     {}",
-                lease_of(s).map_or("— (not published by this daemon)".into(), |(c, a, l)| {
-                    describe_lease(c, a, l)
-                })
-            ));
+            o.push(format!("lease     {}", lease_line(&StateRecord::from(s))));
         }
         None => o.push("mode      (no state sample yet)".into()),
     }
