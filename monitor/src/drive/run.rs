@@ -36,7 +36,8 @@ const KEY_HELP: &str = "W/↑ forward  S/↓ back  A/← left  D/→ right  +/- 
 
 enum Input {
     Keys(KeyHold),
-    Pad(Gamepad),
+    // One of them, for the whole run: boxed only to keep the sizes alike.
+    Pad(Box<Gamepad>),
 }
 
 /// Why the loop ended.
@@ -115,7 +116,7 @@ pub fn run(prefix: &str, args: &DriveArgs) -> Result<ExitCode> {
                 args.enable_button,
                 args.estop_button
             ));
-            Input::Pad(pad)
+            Input::Pad(Box::new(pad))
         }
     };
     let monitor = Monitor::attach(prefix)?;
