@@ -354,6 +354,9 @@ pub fn parse(
     if role == Role::Robot {
         check.refuse_if("access_control/enabled", |v| v == &Value::Bool(true),
             "the robot's access control is balanced-tunnel's own (nothing written in from peers); remove the section and narrow who connects with certificates and user/password")?;
+        if access.driving() {
+            check.quic_only()?;
+        }
     }
 
     // The tunnel's own settings, whatever the file says.
@@ -368,6 +371,12 @@ pub fn parse(
         )?;
     }
     Ok(config)
+}
+
+/// Refuses `tls/` endpoints in a configuration that carries commands (a viewer with `--drive`;
+/// [`parse`] does it for a robot with drivers).
+pub fn commands_over_quic_only(path: &Path, config: &zenoh::Config) -> Result<(), PolicyError> {
+    Check { path, config }.quic_only()
 }
 
 struct Check<'a> {
@@ -419,6 +428,22 @@ impl Check<'_> {
         Err(self.refused(keys[0], "not set".into(), what))
     }
 
+    /// With commands in one direction and telemetry in the other, a `tls/` link of Zenoh 1.10
+    /// is read and written from two threads at once (eclipse-zenoh/zenoh#2557): refused.
+    fn quic_only(&self) -> Result<(), PolicyError> {
+        for key in ["listen/endpoints", "connect/endpoints"] {
+            if let Some(tls) = self
+                .endpoints(key)?
+                .into_iter()
+                .find(|e| e.starts_with("tls/"))
+            {
+                return Err(self.refused(key, format!("{tls:?}"),
+                    "commands go over quic/ only: Zenoh 1.10's tls/ link reads and writes one TLS connection from two threads at once, which with traffic both ways can abort the tunnel (docs/remote.md, \"Why QUIC\")"));
+            }
+        }
+        Ok(())
+    }
+
     /// The endpoints under `key`, a list or Zenoh's per-mode map of lists.
     fn endpoints(&self, key: &'static str) -> Result<Vec<String>, PolicyError> {
         let lists = match self.value(key) {
@@ -443,7 +468,7 @@ impl Check<'_> {
                     return Err(self.refused(
                         key,
                         other.to_string(),
-                        "an endpoint is a string, e.g. \"tls/robot.local:7447\"",
+                        "an endpoint is a string, e.g. \"quic/robot.local:7447\"",
                     ))
                 }
             }

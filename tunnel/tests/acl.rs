@@ -38,8 +38,8 @@ fn rogue_session(port: u16) -> Option<Session> {
     let (path, mut text) = viewer();
     text = edited(
         &text,
-        "tls/robot.local:7447",
-        &format!("tls/localhost:{port}"),
+        "quic/robot.local:7447",
+        &format!("quic/localhost:{port}"),
     );
     text = edited(&text, "viewer.pem", "rogue.pem");
     text = edited(&text, "viewer.key", "rogue.key");

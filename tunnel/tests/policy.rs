@@ -57,7 +57,7 @@ fn unencrypted_endpoints_are_refused() {
         "ws/0.0.0.0:7447",
         "unixsock-stream/x",
     ] {
-        let text = edited(&text, "tls/0.0.0.0:7447", endpoint);
+        let text = edited(&text, "quic/0.0.0.0:7447", endpoint);
         assert_eq!(
             refused_key(&path, &text, Role::Robot),
             "listen/endpoints",
@@ -65,14 +65,14 @@ fn unencrypted_endpoints_are_refused() {
         );
     }
     let (path, text) = viewer();
-    let text = edited(&text, "tls/robot.local:7447", "tcp/robot.local:7447");
+    let text = edited(&text, "quic/robot.local:7447", "tcp/robot.local:7447");
     assert_eq!(refused_key(&path, &text, Role::Viewer), "connect/endpoints");
     // A plain endpoint hidden among good ones, and in Zenoh's per-mode form.
     let (path, text) = shipped("robot.json5");
     let text = edited(
         &text,
-        r#"listen: { endpoints: ["tls/0.0.0.0:7447"] }"#,
-        r#"listen: { endpoints: { peer: ["tls/0.0.0.0:7447", "tcp/0.0.0.0:7448"] } }"#,
+        r#"listen: { endpoints: ["quic/0.0.0.0:7447"] }"#,
+        r#"listen: { endpoints: { peer: ["quic/0.0.0.0:7447", "tcp/0.0.0.0:7448"] } }"#,
     );
     assert_eq!(refused_key(&path, &text, Role::Robot), "listen/endpoints");
 }
@@ -162,7 +162,7 @@ fn the_robot_keeps_its_own_access_control() {
 #[test]
 fn no_endpoint_at_all_is_refused() {
     let (path, text) = shipped("robot.json5");
-    let text = edited(&text, r#"["tls/0.0.0.0:7447"]"#, "[]");
+    let text = edited(&text, r#"["quic/0.0.0.0:7447"]"#, "[]");
     assert_eq!(refused_key(&path, &text, Role::Robot), "listen/endpoints");
 }
 
@@ -189,8 +189,8 @@ fn endpoint_settings_that_override_the_tls_section_are_refused() {
     for suffix in ["#enable_mtls=false", "#root_ca_certificate_file=/tmp/x.pem"] {
         let text = edited(
             &text,
-            "tls/0.0.0.0:7447",
-            &format!("tls/0.0.0.0:7447{suffix}"),
+            "quic/0.0.0.0:7447",
+            &format!("quic/0.0.0.0:7447{suffix}"),
         );
         assert_eq!(
             refused_key(&path, &text, Role::Robot),
@@ -201,8 +201,8 @@ fn endpoint_settings_that_override_the_tls_section_are_refused() {
     let (path, text) = viewer();
     let text = edited(
         &text,
-        "tls/robot.local:7447",
-        "tls/robot.local:7447#verify_name_on_connect=false",
+        "quic/robot.local:7447",
+        "quic/robot.local:7447#verify_name_on_connect=false",
     );
     assert_eq!(refused_key(&path, &text, Role::Viewer), "connect/endpoints");
 }
@@ -415,4 +415,34 @@ fn driving_admits_the_command_key_from_the_named_certificates_and_e_stops_from_e
             "{subject}"
         );
     }
+}
+
+#[test]
+fn commands_are_refused_over_tls() {
+    let robots = [ipc_types::ServiceNames::new("r1").unwrap()];
+    let driving = Access::drivers(&robots, &["viewer-alice".into()]).unwrap();
+    let (path, text) = shipped("robot.json5");
+    let tls = edited(&text, "quic/0.0.0.0:7447", "tls/0.0.0.0:7447");
+    // Telemetry alone may still go over tls/; commands may not.
+    assert!(policy::parse(&path, &tls, Role::Robot, &Access::nobody()).is_ok());
+    match policy::parse(&path, &tls, Role::Robot, &driving) {
+        Err(PolicyError::Refused { key, why, .. }) => {
+            assert_eq!(key, "listen/endpoints");
+            assert!(why.contains("quic/"), "{why}");
+        }
+        other => panic!("{other:?}"),
+    }
+    assert!(policy::parse(&path, &text, Role::Robot, &driving).is_ok());
+    let (path, text) = viewer();
+    let tls = edited(&text, "quic/robot.local:7447", "tls/robot.local:7447");
+    let config = policy::parse(&path, &tls, Role::Viewer, &Access::nobody()).unwrap();
+    assert!(matches!(
+        policy::commands_over_quic_only(&path, &config),
+        Err(PolicyError::Refused {
+            key: "connect/endpoints",
+            ..
+        })
+    ));
+    let config = policy::parse(&path, &text, Role::Viewer, &Access::nobody()).unwrap();
+    assert!(policy::commands_over_quic_only(&path, &config).is_ok());
 }

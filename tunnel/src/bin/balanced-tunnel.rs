@@ -137,6 +137,9 @@ fn real_main() -> Result<()> {
         .collect::<Result<Vec<_>>>()?;
     let access = Access::drivers(&names, &drive_allow)?;
     let zenoh = policy::load(&side.zenoh, role, &access)?;
+    if viewer_drive.is_some() {
+        policy::commands_over_quic_only(&side.zenoh, &zenoh)?;
+    }
     let allowed = services::allow_list(&names);
     let root = IpcRoot::get()?;
     let commands = describe_commands(role, &access, viewer_drive.is_some());

@@ -82,7 +82,11 @@ pub fn edited(text: &str, from: &str, to: &str) -> String {
 /// checks with the access control of `access`.
 pub fn robot_config(port: u16, access: &policy::Access) -> zenoh::Config {
     let (path, text) = shipped("robot.json5");
-    let text = edited(&text, "tls/0.0.0.0:7447", &format!("tls/127.0.0.1:{port}"));
+    let text = edited(
+        &text,
+        "quic/0.0.0.0:7447",
+        &format!("quic/127.0.0.1:{port}"),
+    );
     policy::parse(&path, &text, policy::Role::Robot, access).unwrap()
 }
 
@@ -92,8 +96,8 @@ pub fn viewer_config(port: u16, name: &str) -> zenoh::Config {
     let (path, mut text) = viewer();
     text = edited(
         &text,
-        "tls/robot.local:7447",
-        &format!("tls/localhost:{port}"),
+        "quic/robot.local:7447",
+        &format!("quic/localhost:{port}"),
     );
     text = edited(&text, "viewer.pem", &format!("{name}.pem"));
     text = edited(&text, "viewer.key", &format!("{name}.key"));
