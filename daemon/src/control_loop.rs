@@ -11,8 +11,6 @@ use drivers::{
     frame_sample, AxisState, BusState, CanBus, ControlMode, ImuMounting, InputMode, Message,
     NodeMap, SendError, Wheel, WheelDrive,
 };
-use std::fmt::Write;
-
 use ipc_types::{
     Cause, EventSample, FrameDirection, HealthSample, Mode, ObserverSample, StateSample, Text,
 };
@@ -491,11 +489,9 @@ impl<B: CanBus> ControlLoop<B> {
         if decision.control {
             if self.lease.expires(now) {
                 let r = self.reference.sample();
-                lease_expired = Some((r.v, r.omega));
-                let (decel, yaw_decel) = self.setup.stop_decel;
-                self.reference.ramp_to_rest(decel, yaw_decel);
+                lease_expired = Some(self.lease.expiry_text(r.v, r.omega));
             }
-            if health.stop_tracking {
+            if health.stop_tracking || lease_expired.is_some() {
                 let (decel, yaw_decel) = self.setup.stop_decel;
                 self.reference.ramp_to_rest(decel, yaw_decel);
             }
@@ -558,13 +554,7 @@ impl<B: CanBus> ControlLoop<B> {
         if let Some(t) = decision.transition {
             self.event(now, t.from, t.to, t.cause, t.detail, sink);
         }
-        if let Some((v, omega)) = lease_expired {
-            let mut detail = Text::empty();
-            let _ = write!(
-                detail,
-                "velocity lease of {} ms expired: coming to rest from {v:.2} m/s, {omega:.2} rad/s",
-                self.lease.lease_ns() / 1_000_000
-            );
+        if let Some(detail) = lease_expired {
             let mode = decision.mode;
             self.event(now, mode, mode, Cause::LeaseExpired, detail, sink);
         }

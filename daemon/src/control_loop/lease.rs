@@ -2,7 +2,9 @@
 //! while an operator keeps renewing it. A pure state machine on the loop's clock, like
 //! [`crate::safety`]: the loop asks it about each velocity command and once a period.
 
-use ipc_types::{LeaseState, NO_VELOCITY_COMMAND};
+use std::fmt::Write;
+
+use ipc_types::{LeaseState, Text, NO_VELOCITY_COMMAND};
 
 /// What the lease says of a velocity command.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -85,6 +87,18 @@ impl Lease {
         out
     }
 
+    /// The event's sentence when the lease ran out with the reference at (v, ω); formatted into
+    /// a fixed buffer, as everything in the cycle.
+    pub fn expiry_text(&self, v: f64, omega: f64) -> Text {
+        let mut t = Text::empty();
+        let _ = write!(
+            t,
+            "velocity lease of {} ms expired: coming to rest from {v:.2} m/s, {omega:.2} rad/s",
+            self.lease_ns / 1_000_000
+        );
+        t
+    }
+
     /// Time since the last velocity command, µs, saturating; [`NO_VELOCITY_COMMAND`] when none
     /// came since arming.
     pub fn age_us(&self, now_ns: u64) -> u32 {
@@ -115,6 +129,10 @@ mod tests {
         assert!(lease.expires(950 * MS));
         assert_eq!(lease.state(), LeaseState::Expired);
         assert!(!lease.expires(951 * MS), "expires once");
+        assert_eq!(
+            lease.expiry_text(0.3, -0.05).as_str(),
+            "velocity lease of 500 ms expired: coming to rest from 0.30 m/s, -0.05 rad/s"
+        );
     }
 
     #[test]
