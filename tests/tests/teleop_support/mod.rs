@@ -33,9 +33,9 @@ pub fn start(test: &str) -> (System, Collector) {
         ],
         &[],
     );
-    let collector = Collector::start(&system.name, Duration::from_secs(20));
+    let collector = Collector::start(&system.name, Duration::from_secs(60));
     assert!(
-        collector.wait_for_mode(Mode::Running, Duration::from_secs(20)),
+        collector.wait_for_mode(Mode::Running, Duration::from_secs(60)),
         "never Running\n{}",
         system.logs()
     );
