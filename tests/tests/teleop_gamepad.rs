@@ -210,10 +210,15 @@ fn a_gamepad_drives_only_while_enable_is_held_and_a_silent_or_lost_one_stops_the
     );
 
     // Enable held: the robot moves forward; a turn on the right stick turns it left.
-    let x0 = collector.snapshot().truth.last().unwrap().x_world;
+    let start = *collector.snapshot().truth.last().unwrap();
     button(&mut pad, KeyCode::BTN_TL, true);
     stick(&mut pad, AbsoluteAxisCode::ABS_RX, STICK_MIN / 4);
     keep_driving(&mut pad, &collector, &d);
+    // A second more at speed, the gamepad kept talking.
+    for i in 0..20 {
+        stick(&mut pad, AbsoluteAxisCode::ABS_RY, 100 * (i % 2));
+        std::thread::sleep(Duration::from_millis(50));
+    }
     let rec = collector.snapshot();
     let s = rec.states.last().unwrap();
     assert!(s.v_ref > 0.25 && s.v_ref <= 0.3 + 1e-9, "v_ref {}", s.v_ref);
@@ -222,10 +227,10 @@ fn a_gamepad_drives_only_while_enable_is_held_and_a_silent_or_lost_one_stops_the
         "ω_ref {} (stick left = turn left)",
         s.omega_ref
     );
-    assert!(
-        rec.truth.last().unwrap().x_world - x0 > 0.1,
-        "did not move forward"
-    );
+    let now = rec.truth.last().unwrap();
+    let forward = (now.x_world - start.x_world) * start.delta.cos()
+        + (now.y_world - start.y_world) * start.delta.sin();
+    assert!(forward > 0.1, "moved {forward:.3} m forward");
 
     // Enable released: zero in the next send period, no ramp; at rest within the bound.
     let t_release = button(&mut pad, KeyCode::BTN_TL, false);

@@ -163,11 +163,18 @@ pub fn run(prefix: &str, args: &DriveArgs) -> Result<ExitCode> {
     };
     let end = drive.run(&signal);
 
-    // Every way out: zero first, then the terminal.
-    drive
-        .stream
-        .send(CommandKind::SetVelocity, Twist::ZERO, Instant::now());
-    let answers = drive.stream.settle(ZERO_ANSWER_TIMEOUT);
+    // Every way out: zero first (again if the daemon was too busy to take it), then the
+    // terminal.
+    let mut answers = Vec::new();
+    for _ in 0..3 {
+        drive
+            .stream
+            .send(CommandKind::SetVelocity, Twist::ZERO, Instant::now());
+        answers = drive.stream.settle(ZERO_ANSWER_TIMEOUT);
+        if !answers.iter().any(busy_zero) {
+            break;
+        }
+    }
     drop(terminal);
     let zero = closing_zero(&answers);
     match end {
@@ -180,6 +187,14 @@ pub fn run(prefix: &str, args: &DriveArgs) -> Result<ExitCode> {
             Ok(ExitCode::from(1))
         }
     }
+}
+
+/// A zero the daemon could not take now (its loop's input channel full).
+fn busy_zero(a: &Answer) -> bool {
+    a.kind == CommandKind::SetVelocity
+        && a.asked.is_zero()
+        && !a.accepted
+        && a.reason.contains("busy")
 }
 
 fn closing_zero(answers: &[Answer]) -> String {
@@ -260,6 +275,9 @@ impl Drive<'_> {
                 // rest once the daemon takes commands.
                 if !answer.accepted && !answer.asked.is_zero() {
                     self.sender.cut();
+                }
+                if busy_zero(&answer) {
+                    self.sender.zero_again();
                 }
             }
             if now.saturating_duration_since(last_refresh) >= SEND_PERIOD {
