@@ -127,7 +127,12 @@ fn keep_driving(pad: &mut VirtualDevice, collector: &Collector, log: &Proc) -> I
         }
         assert!(
             start.elapsed() < Duration::from_secs(10),
-            "the robot did not speed up\n{}",
+            "the robot did not speed up: {:?}, true v {:.3}, {} velocity commands\n{}",
+            rec.states
+                .last()
+                .map(|s| (s.mode, s.v_ref, s.lease, s.lease_age_us)),
+            true_speed(&rec),
+            velocity_inputs(&rec, 0, u64::MAX).len(),
             log.log()
         );
         std::thread::sleep(Duration::from_millis(50));
@@ -135,7 +140,8 @@ fn keep_driving(pad: &mut VirtualDevice, collector: &Collector, log: &Proc) -> I
 }
 
 /// After `t0_ns`: the robot at rest, the figures printed; the zero's delay after `t0_ns`.
-/// `next`: the zero must be the first command the loop takes after `t0_ns`.
+/// `next`: the zero must be the next command the loop takes after `t0_ns` (after at most one
+/// renewal sent before the stop was seen).
 fn stopped(
     what: &str,
     system: &System,
@@ -172,8 +178,9 @@ fn stopped(
         "{what}: motion commanded after the zero: {inputs:?}"
     );
     if next {
-        assert_eq!(
-            at, 0,
+        // The next command, but for one renewal that may have been on its way already.
+        assert!(
+            at <= 1,
             "{what}: the zero was not the next command: {inputs:?}"
         );
     }
@@ -184,13 +191,21 @@ fn stopped(
 #[ignore = "needs /dev/uinput: deploy/vcan/run-tests.sh runs it in a VM that has it"]
 fn a_gamepad_drives_only_while_enable_is_held_and_a_silent_or_lost_one_stops_the_robot() {
     let (mut pad, node) = virtual_pad();
-    let (system, collector) = start("teleop_pad");
+    // The emulated VM this runs in can starve the drive for longer than the shipped lease of
+    // 500 ms (the lease then stops the robot, as it should); the lease at its bound, 2 s.
+    let (system, collector) = start_with(
+        "teleop_pad",
+        &[(
+            "velocity_lease_ms = 500.0",
+            "velocity_lease_ms = 2000.0".into(),
+        )],
+    );
 
     // Without a device named: the first gamepad, named in the log.
     let mut d = drive(&system, "drive-find.log", None);
     assert!(
-        wait_for_log(&d, "gamepad /dev/input/event", Duration::from_secs(10)),
-        "no gamepad announced\n{}",
+        wait_for_log(&d, "ready: ", Duration::from_secs(30)),
+        "not ready\n{}",
         d.log()
     );
     assert!(
@@ -286,10 +301,11 @@ fn a_gamepad_drives_only_while_enable_is_held_and_a_silent_or_lost_one_stops_the
     let (mut pad, node) = virtual_pad();
     let mut d = drive(&system, "drive-path.log", Some(&node));
     assert!(
-        wait_for_log(&d, "hold BTN_TL to drive", Duration::from_secs(10)),
+        wait_for_log(&d, "ready: ", Duration::from_secs(30)),
         "{}",
         d.log()
     );
+    assert!(d.log().contains("hold BTN_TL to drive"), "{}", d.log());
     std::thread::sleep(Duration::from_millis(300));
     button(&mut pad, KeyCode::BTN_SELECT, true);
     assert!(

@@ -161,6 +161,14 @@ pub fn run(prefix: &str, args: &DriveArgs) -> Result<ExitCode> {
         tty: terminal.is_some(),
         message: None,
     };
+    if drive.tty {
+        drive.message = Some("ready".into());
+    } else {
+        say(&format!(
+            "ready: {} m/s, {} rad/s at most, a status line a second on standard output",
+            limits.max_speed, limits.max_yaw_rate
+        ));
+    }
     let end = drive.run(&signal);
 
     // Every way out: zero first (again if the daemon was too busy to take it), then the
@@ -270,7 +278,16 @@ impl Drive<'_> {
             if let Some(cmd) = self.sender.tick(now, target) {
                 self.stream.send(CommandKind::SetVelocity, cmd, now);
             }
-            for answer in self.stream.poll(now) {
+            let refused_before = self.stream.last_refusal.as_ref().map(|r| r.reason.clone());
+            let answers = self.stream.poll(now);
+            if !tty {
+                if let Some(r) = &self.stream.last_refusal {
+                    if refused_before.as_ref() != Some(&r.reason) {
+                        say(&format!("refused: {} {}", r.kind.name(), r.reason));
+                    }
+                }
+            }
+            for answer in answers {
                 // Refused motion (not running, the lease's ramp): the ramp starts again from
                 // rest once the daemon takes commands.
                 if !answer.accepted && !answer.asked.is_zero() {
