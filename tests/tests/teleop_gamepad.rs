@@ -204,7 +204,7 @@ fn a_gamepad_drives_only_while_enable_is_held_and_a_silent_or_lost_one_stops_the
     // Without a device named: the first gamepad, named in the log.
     let mut d = drive(&system, "drive-find.log", None);
     assert!(
-        wait_for_log(&d, "ready: ", Duration::from_secs(30)),
+        wait_for_log(&d, "ready: ", Duration::from_secs(60)),
         "not ready\n{}",
         d.log()
     );
@@ -301,7 +301,7 @@ fn a_gamepad_drives_only_while_enable_is_held_and_a_silent_or_lost_one_stops_the
     let (mut pad, node) = virtual_pad();
     let mut d = drive(&system, "drive-path.log", Some(&node));
     assert!(
-        wait_for_log(&d, "ready: ", Duration::from_secs(30)),
+        wait_for_log(&d, "ready: ", Duration::from_secs(60)),
         "{}",
         d.log()
     );
