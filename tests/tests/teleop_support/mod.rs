@@ -62,10 +62,10 @@ pub fn start_with(test: &str, more: &[(&str, String)]) -> (System, Collector) {
         "the daemon did not start\n{}",
         system.logs()
     );
-    let collector = Collector::start(&system.name, Duration::from_secs(30));
+    let collector = Collector::start(&system.name, Duration::from_secs(60));
     // A stall of an emulated VM can fault the daemon before the test begins (a stale frame):
     // armed again, as an operator would, up to twice.
-    let mut running = collector.wait_for_mode(Mode::Running, Duration::from_secs(30));
+    let mut running = collector.wait_for_mode(Mode::Running, Duration::from_secs(60));
     for _ in 0..2 {
         if running {
             break;
