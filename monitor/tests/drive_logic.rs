@@ -143,6 +143,12 @@ fn a_late_tick_ramps_no_more_than_two_periods_and_stop_and_cut_give_zero_without
         after[0].0 <= SEND_PERIOD,
         "within the next period: {after:?}"
     );
+
+    // A zero the daemon was too busy to take goes out again at the next due tick, once.
+    s.zero_again();
+    let again = run(&mut s, t1 + ms(800), ms(500), Twist::ZERO);
+    assert_eq!(again.len(), 1, "{again:?}");
+    assert_eq!(again[0].1, Twist::ZERO);
 }
 
 #[test]

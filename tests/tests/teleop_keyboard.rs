@@ -503,13 +503,14 @@ fn drive_then(
     (drive, stop, zero)
 }
 
-/// The zero of the way out reached the loop at once (a key timing out would take 150 ms and
-/// the ramp down).
+/// The zero of the way out reached the loop at once, not at the end of a ramp: a key timing
+/// out would put it 150 ms + 0.6 s after (the panic's moment is only known to within the
+/// program's start-up, hence the margin).
 fn zero_at_once(what: &str, zero: Option<f64>) {
     println!("{what}: the zero reached the loop {zero:.3?} s after");
     assert!(
-        zero.is_some_and(|z| z < 0.1),
-        "{what}: no zero velocity within 100 ms: {zero:?}"
+        zero.is_some_and(|z| z < 0.5),
+        "{what}: no zero velocity within 0.5 s: {zero:?}"
     );
 }
 

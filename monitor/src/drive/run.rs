@@ -161,13 +161,28 @@ pub fn run(prefix: &str, args: &DriveArgs) -> Result<ExitCode> {
         tty: terminal.is_some(),
         message: None,
     };
+    if drive.tty {
+        drive.message = Some("ready".into());
+    } else {
+        say(&format!(
+            "ready: {} m/s, {} rad/s at most, a status line a second on standard output",
+            limits.max_speed, limits.max_yaw_rate
+        ));
+    }
     let end = drive.run(&signal);
 
-    // Every way out: zero first, then the terminal.
-    drive
-        .stream
-        .send(CommandKind::SetVelocity, Twist::ZERO, Instant::now());
-    let answers = drive.stream.settle(ZERO_ANSWER_TIMEOUT);
+    // Every way out: zero first (again if the daemon was too busy to take it), then the
+    // terminal.
+    let mut answers = Vec::new();
+    for _ in 0..3 {
+        drive
+            .stream
+            .send(CommandKind::SetVelocity, Twist::ZERO, Instant::now());
+        answers = drive.stream.settle(ZERO_ANSWER_TIMEOUT);
+        if !answers.iter().any(busy_zero) {
+            break;
+        }
+    }
     drop(terminal);
     let zero = closing_zero(&answers);
     match end {
@@ -180,6 +195,14 @@ pub fn run(prefix: &str, args: &DriveArgs) -> Result<ExitCode> {
             Ok(ExitCode::from(1))
         }
     }
+}
+
+/// A zero the daemon could not take now (its loop's input channel full).
+fn busy_zero(a: &Answer) -> bool {
+    a.kind == CommandKind::SetVelocity
+        && a.asked.is_zero()
+        && !a.accepted
+        && a.reason.contains("busy")
 }
 
 fn closing_zero(answers: &[Answer]) -> String {
@@ -255,11 +278,23 @@ impl Drive<'_> {
             if let Some(cmd) = self.sender.tick(now, target) {
                 self.stream.send(CommandKind::SetVelocity, cmd, now);
             }
-            for answer in self.stream.poll(now) {
+            let refused_before = self.stream.last_refusal.as_ref().map(|r| r.reason.clone());
+            let answers = self.stream.poll(now);
+            if !tty {
+                if let Some(r) = &self.stream.last_refusal {
+                    if refused_before.as_ref() != Some(&r.reason) {
+                        say(&format!("refused: {} {}", r.kind.name(), r.reason));
+                    }
+                }
+            }
+            for answer in answers {
                 // Refused motion (not running, the lease's ramp): the ramp starts again from
                 // rest once the daemon takes commands.
                 if !answer.accepted && !answer.asked.is_zero() {
                     self.sender.cut();
+                }
+                if busy_zero(&answer) {
+                    self.sender.zero_again();
                 }
             }
             if now.saturating_duration_since(last_refresh) >= SEND_PERIOD {

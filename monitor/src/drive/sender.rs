@@ -107,6 +107,13 @@ impl Sender {
         self.commanded = Twist::ZERO;
     }
 
+    /// A zero that did not get through (the daemon busy): zero, sent again at the next due
+    /// tick.
+    pub fn zero_again(&mut self) {
+        self.commanded = Twist::ZERO;
+        self.streaming = true;
+    }
+
     /// Stop at once (the stop key): zero, to be sent now whatever the rate; the stream ends.
     pub fn stop_now(&mut self, now: Instant) -> Twist {
         self.commanded = Twist::ZERO;

@@ -15,30 +15,65 @@ pub const REST_SPEED: f64 = 0.02;
 /// Starts a simulator (no disturbance) and a daemon whose reference is the commands, starting
 /// at rest at the origin; waits for Running.
 pub fn start(test: &str) -> (System, Collector) {
+    start_with(test, &[])
+}
+
+/// [`start`] with more substitutions in the daemon's configuration.
+pub fn start_with(test: &str, more: &[(&str, String)]) -> (System, Collector) {
+    let mut subs: Vec<(&str, String)> = more.to_vec();
+    subs.extend([
+        ("kind = \"circle\"", "kind = \"commands\"".into()),
+        (
+            "start = [0.5, -0.2, 1.0471975511965976]",
+            "start = [0.0, 0.0, 0.0]".into(),
+        ),
+        // A stall of the shared host, or of the emulated VM the gamepad test runs in, must
+        // not end the drive as a fault: the staleness, heartbeat and telemetry limits at
+        // their bounds (docs/daemon.md, Bounds), as tests/tests/vcan_closed_loop.rs has them.
+        (
+            "sensor_stale_min_ms = 50.0",
+            "sensor_stale_min_ms = 100.0".into(),
+        ),
+        (
+            "heartbeat_timeout_ms = 300.0",
+            "heartbeat_timeout_ms = 500.0".into(),
+        ),
+        (
+            "telemetry_period_ms = 50.0",
+            "telemetry_period_ms = 200.0".into(),
+        ),
+    ]);
     let system = System::start(
         test,
         None,
         "calm",
-        &[
-            ("kind = \"circle\"", "kind = \"commands\"".into()),
-            (
-                "start = [0.5, -0.2, 1.0471975511965976]",
-                "start = [0.0, 0.0, 0.0]".into(),
-            ),
-            // A stall of the shared host must not end the drive as a stale sensor.
-            (
-                "sensor_stale_min_ms = 50.0",
-                "sensor_stale_min_ms = 100.0".into(),
-            ),
-        ],
-        &[],
+        &subs,
+        &[(
+            "watchdog_timeout_ms = 100.0",
+            "watchdog_timeout_ms = 400.0".into(),
+        )],
     );
-    let collector = Collector::start(&system.name, Duration::from_secs(60));
+    // An emulated VM takes its time to start both.
     assert!(
-        collector.wait_for_mode(Mode::Running, Duration::from_secs(60)),
-        "never Running\n{}",
+        wait_for(Duration::from_secs(60), || system
+            .daemon
+            .log()
+            .contains("balanced running")),
+        "the daemon did not start\n{}",
         system.logs()
     );
+    let collector = Collector::start(&system.name, Duration::from_secs(60));
+    // A stall of an emulated VM can fault the daemon before the test begins (a stale frame):
+    // armed again, as an operator would, up to twice.
+    let mut running = collector.wait_for_mode(Mode::Running, Duration::from_secs(60));
+    for _ in 0..2 {
+        if running {
+            break;
+        }
+        let _ = monitor_command(&system.name, &["arm"]);
+        running = collector.wait_for_mode(Mode::Running, Duration::from_secs(30));
+    }
+    assert!(running, "never Running\n{}", system.logs());
     // Let the robot settle on its wheels.
     std::thread::sleep(Duration::from_millis(500));
     (system, collector)
