@@ -247,12 +247,12 @@ fn zenoh_configs(ctx: &Harness, dir: &Path, port: u16) -> Result<(PathBuf, PathB
     for (file, subs) in [
         (
             "robot.json5",
-            vec![("tls/0.0.0.0:7447", format!("tls/127.0.0.1:{port}"))],
+            vec![("quic/0.0.0.0:7447", format!("quic/127.0.0.1:{port}"))],
         ),
         (
             "viewer.json5",
             vec![
-                ("tls/robot.local:7447", format!("tls/localhost:{port}")),
+                ("quic/robot.local:7447", format!("quic/localhost:{port}")),
                 ("CHANGE-ME", password.clone()),
             ],
         ),

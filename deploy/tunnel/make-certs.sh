@@ -6,12 +6,28 @@
 # Usage: deploy/tunnel/make-certs.sh DIR [ROBOT_HOST...]
 #   ROBOT_HOST  the names and addresses the viewer connects to (default robot.local); localhost
 #               and 127.0.0.1 are always added. The private keys are mode 0600.
+#        deploy/tunnel/make-certs.sh --add-viewer DIR NAME
+#   Another viewer, NAME.{pem,key} with the common name NAME (what `balanced-tunnel robot
+#   --drive-allow NAME` names), signed by DIR's CA, and its own user NAME in DIR/users.txt.
 set -euo pipefail
-if [ $# -lt 1 ]; then
+usage() {
     echo "usage: $0 DIR [ROBOT_HOST...]" >&2
+    echo "       $0 --add-viewer DIR NAME" >&2
     exit 2
-fi
+}
+[ $# -ge 1 ] || usage
 command -v openssl >/dev/null || { echo "make-certs.sh: openssl is not installed (apt-get install openssl)" >&2; exit 1; }
+add_viewer=
+if [ "$1" = --add-viewer ]; then
+    [ $# -eq 3 ] || usage
+    add_viewer=$3
+    # A common name the tunnel's --drive-allow and Zenoh's user names both take as it is.
+    if ! [[ $add_viewer =~ ^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$ ]]; then
+        echo "make-certs.sh: viewer name $add_viewer: use up to 64 letters, digits, '.', '_' and '-'" >&2
+        exit 2
+    fi
+    shift
+fi
 dir=$1
 shift
 hosts=("${@:-robot.local}")
@@ -37,6 +53,26 @@ leaf() { # NAME SAN CA_CERT CA_KEY
         -extfile "$1.ext" -out "$1.pem" 2>/dev/null
     rm -f "$1.csr" "$1.ext"
 }
+
+if [ -n "$add_viewer" ]; then
+    for f in ca.pem ca.key users.txt; do
+        [ -f "$f" ] || { echo "make-certs.sh: $dir/$f is missing: make the CA first ($0 $dir)" >&2; exit 1; }
+    done
+    [ ! -e "$add_viewer.pem" ] || { echo "make-certs.sh: $dir/$add_viewer.pem exists already" >&2; exit 1; }
+    if grep -q "^$add_viewer:" users.txt; then
+        echo "make-certs.sh: user $add_viewer is in $dir/users.txt already" >&2
+        exit 1
+    fi
+    leaf "$add_viewer" "DNS:$add_viewer" ca.pem ca.key
+    openssl verify -CAfile ca.pem "$add_viewer.pem" >/dev/null
+    password=$(openssl rand -hex 16)
+    printf '%s:%s\n' "$add_viewer" "$password" >> users.txt
+    chmod 600 "$add_viewer.key" users.txt
+    chmod 644 "$add_viewer.pem"
+    echo "make-certs.sh: $dir: $add_viewer.{pem,key} (common name $add_viewer), user $add_viewer in users.txt (install it on the robot again)"
+    echo "make-certs.sh: $add_viewer's password (viewer.json5, auth.usrpwd): user \"$add_viewer\", password $password"
+    exit 0
+fi
 
 ca "balanced tunnel CA" ca.key ca.pem
 leaf robot "$san" ca.pem ca.key

@@ -550,3 +550,19 @@ impl Collector {
         false
     }
 }
+
+/// Substitutions of deploy/config/paper.toml for a robot at rest at the origin until an
+/// operator commands it (`reference.kind = "commands"`), the set-up of the velocity lease's
+/// tests: with the paper's circle and its initial pose error the robot still drives to the
+/// reference's pose after the reference stops.
+pub fn commands_reference() -> Vec<(&'static str, String)> {
+    vec![
+        ("kind = \"circle\"", "kind = \"commands\"".into()),
+        ("v = 0.2\n", "v = 0.0\n".into()),
+        ("omega = 0.1\n", "omega = 0.0\n".into()),
+        (
+            "start = [0.5, -0.2, 1.0471975511965976]",
+            "start = [0.0, 0.0, 0.0]".into(),
+        ),
+    ]
+}

@@ -12,6 +12,7 @@ use iceoryx2_link_tunnel::Tunnel;
 use ipc_types::root::IpcRoot;
 use ipc_types::IpcError;
 use thiserror::Error;
+use zenoh::Wait;
 
 /// The link this binary runs.
 pub type ZenohLink = Link<ipc::Service, Tunnel<ZenohCarrier>>;
@@ -35,14 +36,24 @@ pub enum TunnelError {
     Session(String),
 }
 
-/// A link on `root`'s iceoryx2 domain that bridges exactly the services in `allowed`.
+/// The Zenoh session of a checked configuration ([`crate::policy::load`]): the link and the
+/// command path share it, and with it the one listening socket and the access control.
+pub fn session(zenoh: zenoh::Config) -> Result<zenoh::Session, TunnelError> {
+    zenoh::open(zenoh)
+        .wait()
+        .map_err(|e| TunnelError::Session(e.to_string()))
+}
+
+/// A link on `root`'s iceoryx2 domain over `session` that bridges exactly the services in
+/// `allowed`.
 pub fn open(
     root: &IpcRoot,
-    zenoh: zenoh::Config,
+    session: zenoh::Session,
     allowed: Vec<String>,
 ) -> Result<ZenohLink, TunnelError> {
     let node = ipc_types::services::node_of::<ipc::Service>(NODE_NAME)?;
-    let carrier = ZenohCarrier::create(zenoh).map_err(|e| TunnelError::Session(e.to_string()))?;
+    let carrier =
+        ZenohCarrier::open(session).map_err(|e| TunnelError::Session(format!("{e:?}")))?;
     let link = Link::new(node, Tunnel::new(carrier, root.iceoryx2()));
     // Whole names, compared exactly: no pattern can widen what leaves.
     Ok(link.with_filter(move |name: &ServiceName| allowed.iter().any(|a| a == name.as_str())))

@@ -7,8 +7,11 @@
 
 use std::path::{Path, PathBuf};
 
-use serde_json::Value;
+use ipc_types::ServiceNames;
+use serde_json::{json, Value};
 use thiserror::Error;
+
+use crate::drive;
 
 /// A Zenoh configuration larger than this is refused unread.
 pub const MAX_CONFIG_BYTES: u64 = 1 << 20;
@@ -33,28 +36,155 @@ const FILE_KEYS: [&str; 6] = [
 /// Which side of the tunnel a process is.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum Role {
-    /// On the robot: offers the daemon's telemetry, takes nothing in.
+    /// On the robot: offers the daemon's telemetry, takes in only what [`Access`] admits.
     Robot,
     /// On the other computer: puts the robot's telemetry into its own iceoryx2.
     Viewer,
 }
 
-/// The robot's Zenoh access control: every sample or deletion arriving from a peer is dropped
-/// before it reaches the tunnel, so no peer can publish into the robot's services; and so are
-/// the peers' offers (liveliness tokens, their queryables and replies), so the robot's link
-/// never mirrors a viewer's service, which would create `state` and the rest with iceoryx2's
-/// default sizes whenever the daemon is not running and lock the daemon out of its own
-/// services. Queries and subscriptions from peers stay allowed: they are how the robot's offers
-/// and samples reach them.
-pub const ROBOT_ACCESS_CONTROL: &str = r#"{
-    enabled: true,
-    default_permission: "allow",
-    rules: [{ id: "nothing-in",
-              messages: ["put", "delete", "liveliness_token", "declare_queryable", "reply"],
-              flows: ["ingress"], permission: "deny", key_exprs: ["**"] }],
-    subjects: [{ id: "every-peer" }],
-    policies: [{ rules: ["nothing-in"], subjects: ["every-peer"] }],
-}"#;
+/// Who may send the robot commands through the tunnel: nobody unless certificates are named
+/// (docs/remote.md, "Driving from another computer").
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct Access {
+    robots: Vec<ServiceNames>,
+    drivers: Vec<String>,
+}
+
+/// The longest common name a certificate can carry (X.509's upper bound).
+pub const MAX_COMMON_NAME: usize = 64;
+
+impl Access {
+    /// Nothing comes in but what the telemetry's peers must ask for: the default.
+    pub fn nobody() -> Self {
+        Self::default()
+    }
+
+    /// Arm, disarm, e-stop and velocity requests for `robots` from the certificates whose
+    /// common names are `drivers`, and e-stops from every authenticated peer; with no
+    /// `drivers`, [`Access::nobody`].
+    pub fn drivers(robots: &[ServiceNames], drivers: &[String]) -> Result<Self, PolicyError> {
+        let mut names: Vec<String> = Vec::new();
+        for name in drivers {
+            let why = if name.trim().is_empty() {
+                Some("it is empty")
+            } else if name.trim() != name {
+                Some("it begins or ends with white space, which no certificate's name matches")
+            } else if name.len() > MAX_COMMON_NAME {
+                Some("it is longer than the 64 bytes a certificate's common name can have")
+            } else if name.chars().any(char::is_control) {
+                Some("it has a control character")
+            } else {
+                None
+            };
+            if let Some(why) = why {
+                return Err(PolicyError::CommonName {
+                    name: name.clone(),
+                    why,
+                });
+            }
+            if !names.contains(name) {
+                names.push(name.clone());
+            }
+        }
+        if names.is_empty() {
+            return Ok(Self::nobody());
+        }
+        Ok(Self {
+            robots: robots.to_vec(),
+            drivers: names,
+        })
+    }
+
+    /// True when some certificate may drive (and so every peer may e-stop).
+    pub fn driving(&self) -> bool {
+        !self.drivers.is_empty()
+    }
+
+    /// The common names allowed to drive.
+    pub fn driver_names(&self) -> &[String] {
+        &self.drivers
+    }
+}
+
+/// Every message type Zenoh's access control knows.
+const MESSAGES: [&str; 9] = [
+    "put",
+    "delete",
+    "declare_subscriber",
+    "query",
+    "declare_queryable",
+    "reply",
+    "liveliness_token",
+    "declare_liveliness_subscriber",
+    "liveliness_query",
+];
+
+/// The key space of iceoryx2's Zenoh carrier (its offers and channels).
+const CARRIER_KEYS: &str = "iox2/**";
+
+/// The robot's Zenoh access control, set by the program whatever the file says.
+///
+/// `default_permission` is deny, and a message passes only if a rule allows it: in Zenoh 1.x a
+/// subject's deny rules are looked at first, then its allow rules, and a rule applies only when
+/// its key expression includes the message's whole key, so a query on `**` or `balanced/**` is
+/// allowed by no rule below and dropped. A peer matches every subject it fits, and one subject's
+/// allow is enough; so the drivers' subject carries the `nothing-in` rule as well, and allows
+/// nothing a peer may not do but the command keys.
+///
+/// - every peer: nothing comes in (`put`, `delete`, liveliness tokens, queryables, replies:
+///   no peer publishes into the robot's services, and the robot's link never mirrors a viewer's
+///   offer, which would create `state` and the rest with iceoryx2's default sizes whenever the
+///   daemon is not running); what the telemetry's peers must ask for is allowed on the carrier's
+///   keys only (queries, subscriptions, liveliness); the robot's own messages go out on those
+///   keys and its command keys;
+/// - when driving is on: queries on each robot's e-stop key from every peer, on its command key
+///   from the named certificates only.
+pub fn robot_access_control(access: &Access) -> String {
+    let estop: Vec<String> = access.robots.iter().map(drive::estop_key).collect();
+    let command: Vec<String> = access.robots.iter().map(drive::command_key).collect();
+    let mut out_keys = vec![CARRIER_KEYS.to_string()];
+    if access.driving() {
+        out_keys.extend(estop.iter().chain(&command).cloned());
+    }
+    let mut rules = vec![
+        json!({ "id": "nothing-in", "flows": ["ingress"], "permission": "deny",
+                "messages": ["put", "delete", "liveliness_token", "declare_queryable", "reply"],
+                "key_exprs": ["**"] }),
+        json!({ "id": "telemetry-asked", "flows": ["ingress"], "permission": "allow",
+                "messages": ["query", "declare_subscriber", "declare_liveliness_subscriber", "liveliness_query"],
+                "key_exprs": [CARRIER_KEYS] }),
+        json!({ "id": "robot-out", "flows": ["egress"], "permission": "allow",
+                "messages": MESSAGES, "key_exprs": out_keys }),
+    ];
+    let mut subjects = vec![json!({ "id": "every-peer" })];
+    let mut every_peer = vec!["nothing-in", "telemetry-asked", "robot-out"];
+    let mut policies = Vec::new();
+    if access.driving() {
+        rules.push(
+            json!({ "id": "estop-in", "flows": ["ingress"], "permission": "allow",
+                           "messages": ["query"], "key_exprs": estop }),
+        );
+        rules.push(
+            json!({ "id": "command-in", "flows": ["ingress"], "permission": "allow",
+                           "messages": ["query"], "key_exprs": command }),
+        );
+        every_peer.push("estop-in");
+        subjects.push(json!({ "id": "drivers", "cert_common_names": access.drivers }));
+        policies.push(json!({ "rules": ["nothing-in", "command-in"], "subjects": ["drivers"] }));
+    }
+    policies.insert(
+        0,
+        json!({ "rules": every_peer, "subjects": ["every-peer"] }),
+    );
+    json!({
+        "enabled": true,
+        "default_permission": "deny",
+        "rules": rules,
+        "subjects": subjects,
+        "policies": policies,
+    })
+    .to_string()
+}
 
 /// Why a Zenoh configuration was refused.
 #[derive(Debug, Error)]
@@ -79,6 +209,8 @@ pub enum PolicyError {
         file: String,
         detail: String,
     },
+    #[error("--drive-allow {name:?}: {why}")]
+    CommonName { name: String, why: &'static str },
     #[error("the Zenoh configuration {}: cannot set `{key}`: {detail}", path.display())]
     Enforce {
         path: PathBuf,
@@ -87,14 +219,21 @@ pub enum PolicyError {
     },
 }
 
-/// Reads `path` (JSON5), checks it for `role` and returns it with the tunnel's own settings in.
-pub fn load(path: &Path, role: Role) -> Result<zenoh::Config, PolicyError> {
+/// Reads `path` (JSON5), checks it for `role` and returns it with the tunnel's own settings in;
+/// on the robot, the access control of [`robot_access_control`] for `access` (a viewer's is the
+/// file's own, and `access` is not used).
+pub fn load(path: &Path, role: Role, access: &Access) -> Result<zenoh::Config, PolicyError> {
     let text = read_limited(path)?;
-    parse(path, &text, role)
+    parse(path, &text, role, access)
 }
 
 /// [`load`] on text already read; `path` names it in errors.
-pub fn parse(path: &Path, text: &str, role: Role) -> Result<zenoh::Config, PolicyError> {
+pub fn parse(
+    path: &Path,
+    text: &str,
+    role: Role,
+    access: &Access,
+) -> Result<zenoh::Config, PolicyError> {
     // Before Zenoh reads it: an include would be read unbounded and unchecked.
     if text.contains("__config__") {
         return Err(PolicyError::Refused {
@@ -215,15 +354,29 @@ pub fn parse(path: &Path, text: &str, role: Role) -> Result<zenoh::Config, Polic
     if role == Role::Robot {
         check.refuse_if("access_control/enabled", |v| v == &Value::Bool(true),
             "the robot's access control is balanced-tunnel's own (nothing written in from peers); remove the section and narrow who connects with certificates and user/password")?;
+        if access.driving() {
+            check.quic_only()?;
+        }
     }
 
     // The tunnel's own settings, whatever the file says.
     let protocols = serde_json::to_string(&PROTOCOLS).expect("two strings serialise");
     enforce(path, &mut config, "transport/link/protocols", &protocols)?;
     if role == Role::Robot {
-        enforce(path, &mut config, "access_control", ROBOT_ACCESS_CONTROL)?;
+        enforce(
+            path,
+            &mut config,
+            "access_control",
+            &robot_access_control(access),
+        )?;
     }
     Ok(config)
+}
+
+/// Refuses `tls/` endpoints in a configuration that carries commands (a viewer with `--drive`;
+/// [`parse`] does it for a robot with drivers).
+pub fn commands_over_quic_only(path: &Path, config: &zenoh::Config) -> Result<(), PolicyError> {
+    Check { path, config }.quic_only()
 }
 
 struct Check<'a> {
@@ -275,6 +428,22 @@ impl Check<'_> {
         Err(self.refused(keys[0], "not set".into(), what))
     }
 
+    /// With commands in one direction and telemetry in the other, a `tls/` link of Zenoh 1.10
+    /// is read and written from two threads at once (eclipse-zenoh/zenoh#2557): refused.
+    fn quic_only(&self) -> Result<(), PolicyError> {
+        for key in ["listen/endpoints", "connect/endpoints"] {
+            if let Some(tls) = self
+                .endpoints(key)?
+                .into_iter()
+                .find(|e| e.starts_with("tls/"))
+            {
+                return Err(self.refused(key, format!("{tls:?}"),
+                    "commands go over quic/ only: Zenoh 1.10's tls/ link reads and writes one TLS connection from two threads at once, which with traffic both ways can abort the tunnel (docs/remote.md, \"Why QUIC\")"));
+            }
+        }
+        Ok(())
+    }
+
     /// The endpoints under `key`, a list or Zenoh's per-mode map of lists.
     fn endpoints(&self, key: &'static str) -> Result<Vec<String>, PolicyError> {
         let lists = match self.value(key) {
@@ -299,7 +468,7 @@ impl Check<'_> {
                     return Err(self.refused(
                         key,
                         other.to_string(),
-                        "an endpoint is a string, e.g. \"tls/robot.local:7447\"",
+                        "an endpoint is a string, e.g. \"quic/robot.local:7447\"",
                     ))
                 }
             }

@@ -2,59 +2,15 @@
 //! (or an attacker with write access to the file) would make to weaken them is refused, naming
 //! the key.
 
-use std::path::{Path, PathBuf};
+mod common;
 
-use tunnel::policy::{self, PolicyError, Role};
+use std::path::Path;
 
-/// Certificates made by the shipped script, once for all the tests of this file.
-fn certs() -> &'static Path {
-    static DIR: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
-    DIR.get_or_init(|| {
-        let dir =
-            std::env::temp_dir().join(format!("balanced-policy-certs-{}", std::process::id()));
-        let out = std::process::Command::new("bash")
-            .arg(deploy().join("make-certs.sh"))
-            .arg(&dir)
-            .output()
-            .expect("running make-certs.sh");
-        assert!(
-            out.status.success(),
-            "make-certs.sh: {}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-        dir
-    })
-}
-
-fn deploy() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/tunnel")
-}
-
-/// A shipped file, its certificate paths pointed at [`certs`].
-fn shipped(file: &str) -> (PathBuf, String) {
-    let path = deploy().join(file);
-    let text = std::fs::read_to_string(&path)
-        .unwrap()
-        .replace("/etc/balanced/tunnel/", &format!("{}/", certs().display()));
-    (path, text)
-}
-
-/// The shipped viewer file with a real password in place of the placeholder.
-fn viewer() -> (PathBuf, String) {
-    let (path, text) = shipped("viewer.json5");
-    (
-        path,
-        text.replace(policy::PLACEHOLDER_PASSWORD, "0123456789abcdef"),
-    )
-}
-
-fn edited(text: &str, from: &str, to: &str) -> String {
-    assert!(text.contains(from), "{from:?} is not in the shipped file");
-    text.replace(from, to)
-}
+use common::{certs, edited, shipped, viewer};
+use tunnel::policy::{self, Access, PolicyError, Role};
 
 fn refused_key(path: &Path, text: &str, role: Role) -> &'static str {
-    match policy::parse(path, text, role) {
+    match policy::parse(path, text, role, &Access::nobody()) {
         Err(PolicyError::Refused { key, why, .. }) => {
             assert!(!why.is_empty());
             key
@@ -67,7 +23,7 @@ fn refused_key(path: &Path, text: &str, role: Role) -> &'static str {
 #[test]
 fn the_shipped_configurations_are_accepted() {
     let (path, text) = shipped("robot.json5");
-    let robot = policy::parse(&path, &text, Role::Robot).unwrap();
+    let robot = policy::parse(&path, &text, Role::Robot, &Access::nobody()).unwrap();
     // The robot's access control is the tunnel's, whatever the file says.
     assert_eq!(robot.get_json("access_control/enabled").unwrap(), "true");
     assert!(robot
@@ -79,7 +35,7 @@ fn the_shipped_configurations_are_accepted() {
         r#"["tls","quic"]"#
     );
     let (path, text) = viewer();
-    let viewer = policy::parse(&path, &text, Role::Viewer).unwrap();
+    let viewer = policy::parse(&path, &text, Role::Viewer, &Access::nobody()).unwrap();
     assert_eq!(viewer.get_json("access_control/enabled").unwrap(), "false");
 }
 
@@ -101,7 +57,7 @@ fn unencrypted_endpoints_are_refused() {
         "ws/0.0.0.0:7447",
         "unixsock-stream/x",
     ] {
-        let text = edited(&text, "tls/0.0.0.0:7447", endpoint);
+        let text = edited(&text, "quic/0.0.0.0:7447", endpoint);
         assert_eq!(
             refused_key(&path, &text, Role::Robot),
             "listen/endpoints",
@@ -109,14 +65,14 @@ fn unencrypted_endpoints_are_refused() {
         );
     }
     let (path, text) = viewer();
-    let text = edited(&text, "tls/robot.local:7447", "tcp/robot.local:7447");
+    let text = edited(&text, "quic/robot.local:7447", "tcp/robot.local:7447");
     assert_eq!(refused_key(&path, &text, Role::Viewer), "connect/endpoints");
     // A plain endpoint hidden among good ones, and in Zenoh's per-mode form.
     let (path, text) = shipped("robot.json5");
     let text = edited(
         &text,
-        r#"listen: { endpoints: ["tls/0.0.0.0:7447"] }"#,
-        r#"listen: { endpoints: { peer: ["tls/0.0.0.0:7447", "tcp/0.0.0.0:7448"] } }"#,
+        r#"listen: { endpoints: ["quic/0.0.0.0:7447"] }"#,
+        r#"listen: { endpoints: { peer: ["quic/0.0.0.0:7447", "tcp/0.0.0.0:7448"] } }"#,
     );
     assert_eq!(refused_key(&path, &text, Role::Robot), "listen/endpoints");
 }
@@ -206,18 +162,24 @@ fn the_robot_keeps_its_own_access_control() {
 #[test]
 fn no_endpoint_at_all_is_refused() {
     let (path, text) = shipped("robot.json5");
-    let text = edited(&text, r#"["tls/0.0.0.0:7447"]"#, "[]");
+    let text = edited(&text, r#"["quic/0.0.0.0:7447"]"#, "[]");
     assert_eq!(refused_key(&path, &text, Role::Robot), "listen/endpoints");
 }
 
 #[test]
 fn unreadable_and_malformed_files_name_the_file() {
     let missing = Path::new("/nonexistent/robot.json5");
-    let e = policy::load(missing, Role::Robot).unwrap_err();
+    let e = policy::load(missing, Role::Robot, &Access::nobody()).unwrap_err();
     assert!(e.to_string().contains("/nonexistent/robot.json5"), "{e}");
-    let e = policy::parse(missing, "{ mode: ", Role::Robot).unwrap_err();
+    let e = policy::parse(missing, "{ mode: ", Role::Robot, &Access::nobody()).unwrap_err();
     assert!(matches!(e, PolicyError::Parse { .. }), "{e}");
-    let e = policy::parse(missing, "{ no_such_key: 1 }", Role::Robot).unwrap_err();
+    let e = policy::parse(
+        missing,
+        "{ no_such_key: 1 }",
+        Role::Robot,
+        &Access::nobody(),
+    )
+    .unwrap_err();
     assert!(matches!(e, PolicyError::Parse { .. }), "{e}");
 }
 
@@ -227,8 +189,8 @@ fn endpoint_settings_that_override_the_tls_section_are_refused() {
     for suffix in ["#enable_mtls=false", "#root_ca_certificate_file=/tmp/x.pem"] {
         let text = edited(
             &text,
-            "tls/0.0.0.0:7447",
-            &format!("tls/0.0.0.0:7447{suffix}"),
+            "quic/0.0.0.0:7447",
+            &format!("quic/0.0.0.0:7447{suffix}"),
         );
         assert_eq!(
             refused_key(&path, &text, Role::Robot),
@@ -239,8 +201,8 @@ fn endpoint_settings_that_override_the_tls_section_are_refused() {
     let (path, text) = viewer();
     let text = edited(
         &text,
-        "tls/robot.local:7447",
-        "tls/robot.local:7447#verify_name_on_connect=false",
+        "quic/robot.local:7447",
+        "quic/robot.local:7447#verify_name_on_connect=false",
     );
     assert_eq!(refused_key(&path, &text, Role::Viewer), "connect/endpoints");
 }
@@ -274,7 +236,7 @@ fn gossip_and_included_files_are_refused() {
 fn a_certificate_that_cannot_be_read_is_named() {
     let (path, text) = viewer();
     let text = edited(&text, "viewer.pem", "missing.pem");
-    match policy::parse(&path, &text, Role::Viewer) {
+    match policy::parse(&path, &text, Role::Viewer, &Access::nobody()) {
         Err(PolicyError::Unreadable { key, file, .. }) => {
             assert_eq!(key, "transport/link/tls/connect_certificate");
             assert!(file.ends_with("missing.pem"), "{file}");
@@ -283,11 +245,96 @@ fn a_certificate_that_cannot_be_read_is_named() {
     }
 }
 
+/// The robot's access control as the configuration Zenoh reads: its rules by id, and the
+/// rule ids of the policy of each subject.
+struct Acl {
+    default: String,
+    rules: Vec<serde_json::Value>,
+    subjects: Vec<serde_json::Value>,
+    policies: Vec<serde_json::Value>,
+}
+
+impl Acl {
+    fn of(access: &Access) -> Self {
+        let (path, text) = shipped("robot.json5");
+        let robot = policy::parse(&path, &text, Role::Robot, access).unwrap();
+        let get = |key: &str| -> serde_json::Value {
+            serde_json::from_str(&robot.get_json(&format!("access_control/{key}")).unwrap())
+                .unwrap()
+        };
+        let list = |key: &str| get(key).as_array().unwrap().clone();
+        Self {
+            default: get("default_permission").as_str().unwrap().to_string(),
+            rules: list("rules"),
+            subjects: list("subjects"),
+            policies: list("policies"),
+        }
+    }
+
+    fn rule(&self, id: &str) -> &serde_json::Value {
+        self.rules
+            .iter()
+            .find(|r| r["id"] == id)
+            .unwrap_or_else(|| panic!("no rule {id}"))
+    }
+
+    /// The rule ids that apply to `subject`.
+    fn rules_of(&self, subject: &str) -> Vec<String> {
+        self.policies
+            .iter()
+            .filter(|p| {
+                p["subjects"]
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .any(|s| s == subject)
+            })
+            .flat_map(|p| p["rules"].as_array().unwrap().iter())
+            .map(|r| r.as_str().unwrap().to_string())
+            .collect()
+    }
+
+    /// Every (message, key) an allow rule of `subject` admits coming in.
+    fn admitted(&self, subject: &str) -> Vec<(String, String)> {
+        let mut out = Vec::new();
+        for id in self.rules_of(subject) {
+            let rule = self.rule(&id);
+            let ingress = rule["flows"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .any(|f| f == "ingress");
+            if rule["permission"] != "allow" || !ingress {
+                continue;
+            }
+            for m in rule["messages"].as_array().unwrap() {
+                for k in rule["key_exprs"].as_array().unwrap() {
+                    out.push((m.as_str().unwrap().into(), k.as_str().unwrap().into()));
+                }
+            }
+        }
+        out.sort();
+        out
+    }
+}
+
+fn strings(pairs: &[(&str, &str)]) -> Vec<(String, String)> {
+    let mut out: Vec<_> = pairs
+        .iter()
+        .map(|(m, k)| (m.to_string(), k.to_string()))
+        .collect();
+    out.sort();
+    out
+}
+
 #[test]
 fn the_robot_takes_in_neither_samples_nor_offers() {
-    let (path, text) = shipped("robot.json5");
-    let robot = policy::parse(&path, &text, Role::Robot).unwrap();
-    let rules = robot.get_json("access_control/rules").unwrap();
+    let acl = Acl::of(&Access::nobody());
+    // Deny unless allowed: a message no rule names is dropped.
+    assert_eq!(acl.default, "deny");
+    let nothing_in = acl.rule("nothing-in");
+    assert_eq!(nothing_in["permission"], "deny");
+    assert_eq!(nothing_in["key_exprs"], serde_json::json!(["**"]));
     for message in [
         "put",
         "delete",
@@ -296,12 +343,106 @@ fn the_robot_takes_in_neither_samples_nor_offers() {
         "reply",
     ] {
         assert!(
-            rules.contains(&format!("\"{message}\"")),
-            "{message} not denied: {rules}"
+            nothing_in["messages"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .any(|m| m == message),
+            "{message} not denied"
         );
     }
-    // What the robot's offers and samples need from peers stays allowed.
-    for message in ["\"query\"", "declare_subscriber"] {
-        assert!(!rules.contains(message), "{message} denied: {rules}");
+    // One subject, of every property (no name, no interface, …): every peer.
+    assert_eq!(acl.subjects.len(), 1);
+    let every = acl.subjects[0].as_object().unwrap();
+    assert_eq!(every["id"], "every-peer");
+    assert!(
+        every.iter().all(|(k, v)| k == "id" || v.is_null()),
+        "{every:?}"
+    );
+    assert!(acl
+        .rules_of("every-peer")
+        .contains(&"nothing-in".to_string()));
+    // What comes in: what the telemetry's peers must ask for, on the carrier's keys alone.
+    assert_eq!(
+        acl.admitted("every-peer"),
+        strings(&[
+            ("declare_liveliness_subscriber", "iox2/**"),
+            ("declare_subscriber", "iox2/**"),
+            ("liveliness_query", "iox2/**"),
+            ("query", "iox2/**"),
+        ])
+    );
+}
+
+#[test]
+fn driving_admits_the_command_key_from_the_named_certificates_and_e_stops_from_every_peer() {
+    let robots = [
+        ipc_types::ServiceNames::new("r1").unwrap(),
+        ipc_types::ServiceNames::new("r2").unwrap(),
+    ];
+    let access = Access::drivers(&robots, &["viewer-alice".into(), "base".into()]).unwrap();
+    let acl = Acl::of(&access);
+    assert_eq!(acl.default, "deny");
+    let drivers = acl.subjects.iter().find(|s| s["id"] == "drivers").unwrap();
+    assert_eq!(
+        drivers["cert_common_names"],
+        serde_json::json!(["viewer-alice", "base"])
+    );
+    let telemetry = [
+        ("declare_liveliness_subscriber", "iox2/**"),
+        ("declare_subscriber", "iox2/**"),
+        ("liveliness_query", "iox2/**"),
+        ("query", "iox2/**"),
+    ];
+    let mut every_peer = telemetry.to_vec();
+    every_peer.extend([
+        ("query", "balanced/r1/estop"),
+        ("query", "balanced/r2/estop"),
+    ]);
+    assert_eq!(acl.admitted("every-peer"), strings(&every_peer));
+    assert_eq!(
+        acl.admitted("drivers"),
+        strings(&[
+            ("query", "balanced/r1/command"),
+            ("query", "balanced/r2/command")
+        ])
+    );
+    // A peer matching both subjects is allowed by either; so the drivers' subject denies what
+    // every peer is denied, or its default-less policy would let a driver write in.
+    for subject in ["every-peer", "drivers"] {
+        assert!(
+            acl.rules_of(subject).contains(&"nothing-in".to_string()),
+            "{subject}"
+        );
     }
+}
+
+#[test]
+fn commands_are_refused_over_tls() {
+    let robots = [ipc_types::ServiceNames::new("r1").unwrap()];
+    let driving = Access::drivers(&robots, &["viewer-alice".into()]).unwrap();
+    let (path, text) = shipped("robot.json5");
+    let tls = edited(&text, "quic/0.0.0.0:7447", "tls/0.0.0.0:7447");
+    // Telemetry alone may still go over tls/; commands may not.
+    assert!(policy::parse(&path, &tls, Role::Robot, &Access::nobody()).is_ok());
+    match policy::parse(&path, &tls, Role::Robot, &driving) {
+        Err(PolicyError::Refused { key, why, .. }) => {
+            assert_eq!(key, "listen/endpoints");
+            assert!(why.contains("quic/"), "{why}");
+        }
+        other => panic!("{other:?}"),
+    }
+    assert!(policy::parse(&path, &text, Role::Robot, &driving).is_ok());
+    let (path, text) = viewer();
+    let tls = edited(&text, "quic/robot.local:7447", "tls/robot.local:7447");
+    let config = policy::parse(&path, &tls, Role::Viewer, &Access::nobody()).unwrap();
+    assert!(matches!(
+        policy::commands_over_quic_only(&path, &config),
+        Err(PolicyError::Refused {
+            key: "connect/endpoints",
+            ..
+        })
+    ));
+    let config = policy::parse(&path, &text, Role::Viewer, &Access::nobody()).unwrap();
+    assert!(policy::commands_over_quic_only(&path, &config).is_ok());
 }
