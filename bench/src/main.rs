@@ -78,7 +78,7 @@ pub(crate) struct Cli {
     #[arg(long)]
     keep: Option<PathBuf>,
     /// Also measure, in each round, the daemon alone but for `balanced-tunnel` bridging its
-    /// telemetry over Zenoh (TLS, mutual TLS, user/password, loopback) to a second iceoryx2
+    /// telemetry over Zenoh (QUIC, mutual TLS, user/password, loopback) to a second iceoryx2
     /// domain, and how its state samples cross: latency and loss.
     #[arg(long)]
     tunnel: bool,

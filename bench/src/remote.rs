@@ -244,15 +244,17 @@ fn zenoh_configs(ctx: &Harness, dir: &Path, port: u16) -> Result<(PathBuf, PathB
         .to_string();
     let certs_dir = format!("{}/", certs.display());
     let mut written = Vec::new();
+    // The endpoints' addresses only: the protocol is the files' (a --deploy-dir with tls/
+    // endpoints measures that link).
     for (file, subs) in [
         (
             "robot.json5",
-            vec![("quic/0.0.0.0:7447", format!("quic/127.0.0.1:{port}"))],
+            vec![("/0.0.0.0:7447\"", format!("/127.0.0.1:{port}\""))],
         ),
         (
             "viewer.json5",
             vec![
-                ("quic/robot.local:7447", format!("quic/localhost:{port}")),
+                ("/robot.local:7447\"", format!("/localhost:{port}\"")),
                 ("CHANGE-ME", password.clone()),
             ],
         ),
@@ -286,7 +288,7 @@ pub(crate) fn describe(cli: &Cli) -> String {
     format!(
         "+tunnel: the daemon alone but for balanced-tunnel robot in its iceoryx2 domain (any CPU) \
          and balanced-tunnel viewer in a second one (off CPU {cpu}), over Zenoh on loopback with \
-         TLS, mutual TLS and user/password, --propagate-us {} --discover-ms {}; one state \
+         QUIC, mutual TLS and user/password, --propagate-us {} --discover-ms {}; one state \
          subscriber in each domain, polled every {} µs off CPU {cpu}; window from {} s after the \
          first sample crossed",
         cli.tunnel_propagate_us,

@@ -263,7 +263,7 @@ pub fn parse(
         return Err(check.refused(
             "listen/endpoints",
             "[]".into(),
-            "with neither `listen` nor `connect` endpoints the tunnel reaches no one; name at least one (tls/HOST:PORT)",
+            "with neither `listen` nor `connect` endpoints the tunnel reaches no one; name at least one (quic/HOST:PORT)",
         ));
     }
     for endpoint in listen.iter().chain(&connect) {
