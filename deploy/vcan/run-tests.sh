@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Runs the SocketCAN (vcan0) tests for real: the `drivers` crate's, the closed loop, and one
-# controller per bus.
+# controller per bus; and, as they need a kernel module this host may lack too, the gamepad
+# teleoperation test (a virtual gamepad through /dev/uinput).
 #
 # Natively where the kernel has vcan (`modprobe vcan` works), otherwise inside a throwaway VM
 # (virtme-ng + QEMU) that boots the distribution kernel and sees this file system read-only.
@@ -51,6 +52,8 @@ E2E_BIN="$(executable_of vcan_closed_loop <<<"$ARTIFACTS")"
 [[ -x "$E2E_BIN" ]] || die "could not find the vcan closed-loop test executable"
 ONE_BIN="$(executable_of one_controller <<<"$ARTIFACTS")"
 [[ -x "$ONE_BIN" ]] || die "could not find the one-controller test executable"
+PAD_BIN="$(executable_of teleop_gamepad <<<"$ARTIFACTS")"
+[[ -x "$PAD_BIN" ]] || die "could not find the gamepad teleop test executable"
 BENCH_BIN=""
 if (( WITH_BENCH )); then
     BENCH_BIN="$(cargo bench -p drivers --bench vcan_latency --no-run --message-format=json \
@@ -78,6 +81,11 @@ echo \$? > "\$RES/status"
 echo \$? > "\$RES/e2e.status"
 "$ONE_BIN" --ignored --test-threads=1 --nocapture > "\$RES/one.log" 2>&1
 echo \$? > "\$RES/one.status"
+# The gamepad test's virtual gamepad: uinput makes it, evdev gives it a /dev/input node. A
+# module that does not load leaves /dev/uinput missing, and the test fails saying so.
+{ modprobe uinput; modprobe evdev; } > "\$RES/pad.log" 2>&1
+"$PAD_BIN" --ignored --test-threads=1 --nocapture >> "\$RES/pad.log" 2>&1
+echo \$? > "\$RES/pad.status"
 if [ -n "$BENCH_BIN" ]; then
     "$BENCH_BIN" > "\$RES/bench.log" 2>&1 || echo "benchmark failed: \$?" >> "\$RES/bench.log"
 fi
@@ -145,3 +153,4 @@ check_e2e() { # <file stem> <what>
 }
 check_e2e e2e "closed loop over vcan0"
 check_e2e one "one controller per bus over vcan0"
+check_e2e pad "gamepad teleoperation through /dev/uinput"
