@@ -70,17 +70,21 @@ MASKED=(
     console-getty.service getty.target systemd-firstboot.service
     systemd-networkd-wait-online.service systemd-pstore.service
     systemd-journal-catalog-update.service systemd-update-utmp.service
-    systemd-update-utmp-runlevel.service
+    systemd-update-utmp-runlevel.service systemd-logind.service
     modprobe@dm_mod.service modprobe@loop.service modprobe@fuse.service modprobe@drm.service
     modprobe@efi_pstore.service dev-hugepages.mount sys-kernel-debug.mount
     sys-kernel-tracing.mount sys-kernel-config.mount sys-fs-fuse-connections.mount
 )
 # Kernel modules left out of the image (graphics, sound, radio, media...): smaller image, faster
-# build. CAN (net/can, drivers/net/can), 9p, virtio, ext4 stay.
+# build, and fewer modules for udev to load at boot (slow under emulation). CAN (net/can,
+# drivers/net/can), 9p, virtio, ext4 and the generic crypto they use stay.
 MODULE_EXCLUDES=(
     drivers/gpu drivers/media drivers/net/wireless drivers/infiniband drivers/staging
     drivers/bluetooth drivers/iio drivers/input/touchscreen drivers/isdn drivers/hid
     drivers/scsi drivers/ata drivers/usb sound net/wireless net/mac80211 net/bluetooth
+    drivers/watchdog drivers/i2c drivers/mfd drivers/input/misc drivers/edac drivers/hwmon
+    drivers/platform drivers/cpufreq drivers/thermal drivers/gpio drivers/char/ipmi
+    drivers/char/tpm arch/x86/crypto
 )
 
 # Writes the guest-side configuration into the root file system $1.
@@ -142,8 +146,6 @@ OUT=/vm/out
 echo "vm-run: multi-user.target reached; system $(systemctl is-system-running --wait 2>&1)" \
     | tee "$OUT/system-state"
 date +%s.%N > "$OUT/started"
-{ systemd-analyze time; echo; systemd-analyze critical-chain --no-pager; echo;
-  systemd-analyze blame --no-pager | head -n 25; } > "$OUT/systemd-analyze.txt" 2>&1
 uname -r > "$OUT/kernel"
 ARGS=()
 [ -f /vm/in/args ] && mapfile -d '' ARGS < /vm/in/args
@@ -153,6 +155,9 @@ echo "vm-run: running the guest script"
 rc=${PIPESTATUS[0]}
 echo "vm-run: guest script exited with $rc"
 systemctl --failed --no-legend --no-pager > "$OUT/failed-units.txt" 2>&1
+# After the guest script: systemd-analyze takes seconds under emulation.
+{ systemd-analyze time; echo; systemd-analyze critical-chain --no-pager; echo;
+  systemd-analyze blame --no-pager | head -n 25; } > "$OUT/systemd-analyze.txt" 2>&1
 journalctl -b --no-pager -o short-monotonic > "$OUT/journal.txt" 2>&1
 echo "$rc" > "$OUT/status.tmp" && mv "$OUT/status.tmp" "$OUT/status"
 sync
@@ -296,7 +301,7 @@ fi
 ACCEL=(-accel tcg,thread=multi -cpu max)
 [[ "${SYSTEMD_VM_KVM:-0}" == 1 ]] && ACCEL=(-accel kvm -cpu host)
 QEMU=(
-    qemu-system-x86_64 "${ACCEL[@]}" -machine q35 -smp 2 -m 2G
+    qemu-system-x86_64 "${ACCEL[@]}" -machine pc -smp 2 -m 2G
     -nodefaults -no-user-config -display none -no-reboot -nic none
     -kernel "$IMAGE/vmlinuz" -initrd "$IMAGE/initrd.img"
     -append "root=/dev/vda rw console=ttyS0 panic=-1 quiet mitigations=off systemd.show_status=auto"
