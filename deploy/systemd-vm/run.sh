@@ -23,6 +23,7 @@
 #   SYSTEMD_VM_REBUILD=1    rebuild the image even if the cached one is current
 #   SYSTEMD_VM_NO_INSTALL=1 never apt-get install missing host tooling
 #   SYSTEMD_VM_KVM=1        use KVM (default off: /dev/kvm hangs on some shared hosts)
+#   SYSTEMD_VM_APPEND       more kernel command line (e.g. systemd.log_level=debug)
 set -euo pipefail
 
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)"
@@ -173,6 +174,7 @@ EOF
 [Service]
 ExecStart=
 ExecStart=/bin/sh -c 'echo "vm: boot failed, entered %N"; systemctl --failed --no-pager; journalctl -b -p warning --no-pager | tail -n 60; systemctl poweroff --force'
+Environment=SYSTEMD_COLORS=0
 StandardInput=null
 StandardOutput=tty
 TTYPath=/dev/console
@@ -277,6 +279,9 @@ build_image() {
 
 ensure_tools
 mkdir -p "$CACHE"
+# One build at a time per cache (a second run waits for the first one's build).
+exec 9>"$CACHE/lock"
+flock 9
 T_BUILD0="$(now)"
 if [[ "${SYSTEMD_VM_REBUILD:-0}" == 1 || ! -f "$IMAGE/root.img" ]]; then
     [[ "$(id -u)" == 0 ]] || die "building the image needs root"
@@ -286,6 +291,7 @@ else
     BUILD_KIND=cached
 fi
 T_BUILD1="$(now)"
+flock -u 9
 say "image $IMAGE ($BUILD_KIND, $(elapsed "$T_BUILD0" "$T_BUILD1") s), kernel $(cat "$IMAGE/kernel-version")"
 
 # --- the run ---------------------------------------------------------------------------------
@@ -304,7 +310,7 @@ QEMU=(
     qemu-system-x86_64 "${ACCEL[@]}" -machine pc -smp 2 -m 2G
     -nodefaults -no-user-config -display none -no-reboot -nic none
     -kernel "$IMAGE/vmlinuz" -initrd "$IMAGE/initrd.img"
-    -append "root=/dev/vda rw console=ttyS0 panic=-1 quiet mitigations=off systemd.show_status=auto"
+    -append "root=/dev/vda rw console=ttyS0 panic=-1 quiet mitigations=off systemd.show_status=auto ${SYSTEMD_VM_APPEND:-}"
     -drive "file=$IMAGE/root.img,format=raw,if=virtio,snapshot=on,cache=unsafe"
     -device virtio-rng-pci
     -virtfs "local,path=$RES/in,mount_tag=vmin,security_model=none,readonly=on,id=vmin"
