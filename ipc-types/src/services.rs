@@ -311,6 +311,26 @@ pub fn open_command_service(
         .map_err(|e| open_error(&name, names, format!("{e:?}")))
 }
 
+/// A client port of the command service.
+pub type CommandClient =
+    iceoryx2::port::client::Client<Svc, CommandRequest, (), CommandResponse, ()>;
+
+/// The existing command service and a client of it (the monitor's commands, the robot's tunnel).
+pub fn open_command_client(
+    node: &Node<Svc>,
+    names: &ServiceNames,
+) -> Result<(CommandFactory, CommandClient), IpcError> {
+    let factory = open_command_service(node, names)?;
+    let client = factory
+        .client_builder()
+        .create()
+        .map_err(|e| IpcError::Port {
+            service: names.command(),
+            detail: format!("{e:?}"),
+        })?;
+    Ok((factory, client))
+}
+
 /// The configuration service: a byte slice (UTF-8 TOML), one sample kept as history.
 pub type ConfigFactory = publish_subscribe::PortFactory<Svc, [u8], ()>;
 

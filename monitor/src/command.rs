@@ -2,16 +2,13 @@
 
 use std::time::{Duration, Instant};
 
-use iceoryx2::port::client::Client;
 use iceoryx2::prelude::*;
-use ipc_types::services::{open_command_service, Svc};
+pub use ipc_types::services::CommandClient;
+use ipc_types::services::{open_command_client, Svc};
 use ipc_types::{CommandKind, CommandRequest, CommandResponse, IpcError, ServiceNames};
 
 use crate::tap::client_node;
 use crate::MonitorError;
-
-/// A client port of the command service.
-pub type CommandClient = Client<Svc, CommandRequest, (), CommandResponse, ()>;
 
 /// A request for `kind`; `v`, `omega` are used by [`CommandKind::SetVelocity`] only.
 pub fn request(kind: CommandKind, v: f64, omega: f64) -> CommandRequest {
@@ -27,19 +24,12 @@ pub fn request(kind: CommandKind, v: f64, omega: f64) -> CommandRequest {
 pub fn open_client(prefix: &str, kind: &str) -> Result<(Node<Svc>, CommandClient), MonitorError> {
     let names = ServiceNames::new(prefix)?;
     let node = client_node(kind)?;
-    let service = open_command_service(&node, &names).map_err(|e| match e {
+    let (_service, client) = open_command_client(&node, &names).map_err(|e| match e {
         IpcError::NotRunning { .. } => MonitorError::NotRunning {
             prefix: prefix.to_string(),
         },
         e => e.into(),
     })?;
-    let client = service
-        .client_builder()
-        .create()
-        .map_err(|e| IpcError::Port {
-            service: names.command(),
-            detail: format!("{e:?}"),
-        })?;
     Ok((node, client))
 }
 

@@ -472,9 +472,23 @@ pub fn spawn_daemon(dir: &Path, bus: &str, log: &str) -> Proc {
 
 /// Runs `balanced-monitor --prefix PREFIX command ARGS…`; its exit status and output.
 pub fn monitor_command(prefix: &str, args: &[&str]) -> (ExitStatus, String) {
+    monitor_command_with(prefix, args, Vec::<(&str, String)>::new())
+}
+
+/// [`monitor_command`] with `envs` added to its environment (e.g. another iceoryx2 domain's).
+pub fn monitor_command_with<K, V>(
+    prefix: &str,
+    args: &[&str],
+    envs: impl IntoIterator<Item = (K, V)>,
+) -> (ExitStatus, String)
+where
+    K: AsRef<std::ffi::OsStr>,
+    V: AsRef<std::ffi::OsStr>,
+{
     let out = Command::new(binary("balanced-monitor"))
         .args(["--prefix", prefix, "command"])
         .args(args)
+        .envs(envs)
         .output()
         .expect("starting balanced-monitor");
     let text = format!(

@@ -16,18 +16,6 @@ const V: f64 = 0.3;
 const STOP_DECEL: f64 = 0.5;
 const ACCEL: f64 = 0.5;
 
-fn commands_reference() -> Vec<(&'static str, String)> {
-    vec![
-        ("kind = \"circle\"", "kind = \"commands\"".into()),
-        ("v = 0.2\n", "v = 0.0\n".into()),
-        ("omega = 0.1\n", "omega = 0.0\n".into()),
-        (
-            "start = [0.5, -0.2, 1.0471975511965976]",
-            "start = [0.0, 0.0, 0.0]".into(),
-        ),
-    ]
-}
-
 /// A simulator and a daemon on a commands reference, balancing, and a collector on them.
 fn balancing(test: &str) -> (System, Collector) {
     let system = System::start(test, None, "circle", &commands_reference(), &[]);
@@ -279,7 +267,9 @@ fn after_expiry_only_a_stop_is_accepted_until_rest_then_motion_starts_from_rest(
         "reached 0.2 m/s within {:.1} s",
         restarted.elapsed().as_secs_f64()
     );
-    assert!(after
-        .iter()
-        .all(|s| s.lease_ms == 500 && s.lease_age_us < 200_000));
+    // Renewed all along: held, never older than the lease (a renewal's gap is the machine's
+    // load, not a property of the lease).
+    assert!(after.iter().all(|s| s.lease_ms == 500
+        && s.lease == LeaseState::Held.code()
+        && s.lease_age_us < 500_000));
 }

@@ -10,7 +10,7 @@
 mod remote_rig;
 
 use std::collections::HashMap;
-use std::process::{Command, ExitStatus};
+use std::process::ExitStatus;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -27,18 +27,7 @@ const BOB: &str = "viewer-bob";
 
 /// `balanced-monitor --prefix PREFIX command ARGS…` in `domain`: its exit status and output.
 fn monitor_in(domain: &Domain, prefix: &str, args: &[&str]) -> (ExitStatus, String) {
-    let out = Command::new(binary("balanced-monitor"))
-        .args(["--prefix", prefix, "command"])
-        .args(args)
-        .envs(domain.env())
-        .output()
-        .expect("starting balanced-monitor");
-    let text = format!(
-        "{}{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    (out.status, text)
+    monitor_command_with(prefix, args, domain.env())
 }
 
 /// A command that must be accepted.

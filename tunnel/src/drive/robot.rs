@@ -13,8 +13,8 @@ use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use iceoryx2::pending_response::PendingResponse;
-use iceoryx2::port::client::{Client, RequestSendError};
-use ipc_types::services::{open_command_service, CommandFactory};
+use iceoryx2::port::client::RequestSendError;
+use ipc_types::services::{open_command_client, CommandClient, CommandFactory};
 use ipc_types::{CommandKind, CommandRequest, CommandResponse, IpcError, ServiceNames, Svc};
 use zenoh::query::{Query, Queryable};
 use zenoh::{Session, Wait};
@@ -253,7 +253,6 @@ fn stale_reason(late: Duration) -> String {
     )
 }
 
-type CommandClient = Client<Svc, CommandRequest, (), CommandResponse, ()>;
 type Pending = PendingResponse<Svc, CommandRequest, (), CommandResponse, ()>;
 
 /// One robot's key on its way to the daemon: its own client, so that velocity requests holding
@@ -368,7 +367,7 @@ impl Worker {
                         continue;
                     }
                     if lane.client.is_none() {
-                        match open_client(&self.node, names) {
+                        match open_command_client(&self.node, names) {
                             Ok(opened) => lane.client = Some(opened),
                             Err(e) => {
                                 let why = match e {
@@ -473,19 +472,4 @@ impl Worker {
             }
         }
     }
-}
-
-fn open_client(
-    node: &iceoryx2::node::Node<Svc>,
-    names: &ServiceNames,
-) -> Result<(CommandFactory, CommandClient), IpcError> {
-    let factory = open_command_service(node, names)?;
-    let client = factory
-        .client_builder()
-        .create()
-        .map_err(|e| IpcError::Port {
-            service: names.command(),
-            detail: format!("{e:?}"),
-        })?;
-    Ok((factory, client))
 }
