@@ -58,6 +58,9 @@ echo "== cargo build (every binary: the end-to-end tests run other packages' pro
 # cargo test builds only the binaries of the packages that have tests of their own.
 cargo build --workspace --release --locked --bins
 
+echo "== Debian package and source install (deploy/package-test.sh)"
+bash deploy/package-test.sh
+
 echo "== cargo test"
 cargo test --workspace --release --locked
 

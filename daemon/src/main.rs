@@ -214,7 +214,7 @@ fn run(config: &Path, bus: Option<BusSpec>) -> ExitCode {
 }
 
 fn main() -> ExitCode {
-    match Cli::parse().command {
+    match cli_docs::parse::<Cli>().command {
         Command::CheckConfig { file } => check_config(&file),
         Command::Run { config, bus } => run(&config, bus),
         Command::Commission { config, bus } => commission(&config, bus),

@@ -66,7 +66,7 @@ fn verify(unit_text: &str, tag: &str) -> (bool, Vec<String>) {
     verify_unit("balanced.service", unit_text, tag)
 }
 
-/// [`verify`] for the unit `name`; every `/usr/local/bin/balanced…` program is pointed at
+/// [`verify`] for the unit `name`; every `/usr/bin/balanced…` program is pointed at
 /// `balanced` (verify checks only that it exists).
 fn verify_unit(name: &str, unit_text: &str, tag: &str) -> (bool, Vec<String>) {
     let dir = std::env::temp_dir().join(format!("balanced-unit-{tag}-{}", std::process::id()));
@@ -74,13 +74,13 @@ fn verify_unit(name: &str, unit_text: &str, tag: &str) -> (bool, Vec<String>) {
     let unit = dir.join(name);
     let text = unit_text
         .replace(
-            "/usr/local/bin/balanced-tunnel",
+            "/usr/bin/balanced-tunnel",
             env!("CARGO_BIN_EXE_balanced"),
         )
-        .replace("/usr/local/bin/balanced", env!("CARGO_BIN_EXE_balanced"));
+        .replace("/usr/bin/balanced", env!("CARGO_BIN_EXE_balanced"));
     assert_ne!(
         text, unit_text,
-        "ExecStart no longer names /usr/local/bin/balanced"
+        "ExecStart no longer names /usr/bin/balanced"
     );
     std::fs::write(&unit, text).unwrap();
     let out = systemd_analyze(&["verify", unit.to_str().unwrap()]);
@@ -135,7 +135,7 @@ fn the_unit_has_what_real_time_and_iceoryx2_need() {
         "WatchdogSec={watchdog} disables the watchdog"
     );
     let exec = one(&e, s, "ExecStart");
-    assert!(exec.starts_with("/usr/local/bin/balanced run "), "{exec}");
+    assert!(exec.starts_with("/usr/bin/balanced run "), "{exec}");
     assert!(
         exec.contains("--config /etc/balanced/balanced.toml"),
         "{exec}"
@@ -451,7 +451,7 @@ fn operators_get_exactly_the_monitor_and_the_logger_as_the_service_user() {
     assert_eq!(
         rules,
         [
-            "Cmnd_Alias BALANCED_CLIENTS = /usr/local/bin/balanced-monitor, /usr/local/bin/balanced-log",
+            "Cmnd_Alias BALANCED_CLIENTS = /usr/bin/balanced-monitor, /usr/bin/balanced-log",
             &format!("%balanced-operators ALL = ({user}) NOPASSWD: BALANCED_CLIENTS"),
         ],
         "the drop-in grants more (or less) than the two clients as {user}"
@@ -480,7 +480,7 @@ fn the_tunnel_unit_verifies_and_stays_off_the_control_loop() {
     let exec = one(&e, s, "ExecStart");
     assert!(
         exec.starts_with(
-            "/usr/local/bin/balanced-tunnel robot --zenoh /etc/balanced/tunnel/robot.json5"
+            "/usr/bin/balanced-tunnel robot --zenoh /etc/balanced/tunnel/robot.json5"
         ),
         "{exec}"
     );

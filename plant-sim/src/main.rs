@@ -279,7 +279,7 @@ fn study(
 }
 
 fn main() -> ExitCode {
-    let cli = Cli::parse();
+    let cli = cli_docs::parse::<Cli>();
     match cli.command {
         Command::Study {
             config,

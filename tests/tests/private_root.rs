@@ -5,9 +5,10 @@
 //! daemon on the same prefix is refused before it opens the bus.
 //!
 //! Each sandboxed test runs in a private mount namespace (this test's thread and what it
-//! spawns), so the host's /run, /tmp, /dev/shm and /etc are not touched: fresh tmpfs on the
-//! first three, and /etc overlaid with what an installation adds (the shipped iceoryx2 config,
-//! the sudoers drop-in, the `balanced` user and the `balanced-operators` group). The root
+//! spawns), so the host's /run, /tmp, /dev/shm, /etc and /usr/bin are not touched: fresh tmpfs
+//! on the first three, /etc overlaid with what an installation adds (the shipped iceoryx2
+//! config, the sudoers drop-in, the `balanced` user and the `balanced-operators` group), and
+//! /usr/bin with the two clients the drop-in names. The root
 //! directory is made by `systemd-tmpfiles` from the shipped tmpfiles.conf, as at boot.
 
 use std::path::{Path, PathBuf};
@@ -64,6 +65,28 @@ fn bind(from: &Path, to: &Path) {
     );
 }
 
+/// A writable layer over the host's `target` (its files stay visible), discarded with the
+/// namespace.
+fn overlay(target: &str) {
+    let layer = format!("/run/sandbox/overlay{}", target.replace('/', "-"));
+    std::fs::create_dir_all(format!("{layer}/upper")).unwrap();
+    std::fs::create_dir_all(format!("{layer}/work")).unwrap();
+    let options = format!("lowerdir={target},upperdir={layer}/upper,workdir={layer}/work");
+    // SAFETY: valid NUL-terminated strings; mounting in this thread's own namespace.
+    must(
+        unsafe {
+            libc::mount(
+                c("overlay").as_ptr(),
+                c(target).as_ptr(),
+                c("overlay").as_ptr(),
+                0,
+                c(&options).as_ptr().cast(),
+            )
+        },
+        &format!("overlay on {target}"),
+    );
+}
+
 /// A fresh /tmp, in which the checkout and the test binaries stay where they are when they live
 /// under /tmp themselves (a clone in /tmp is a common place for CI to build).
 fn fresh_tmp_keeping_the_checkout() {
@@ -116,23 +139,7 @@ fn sandbox() {
     mount_tmpfs("/run", "0755");
     fresh_tmp_keeping_the_checkout();
     mount_tmpfs("/dev/shm", "1777");
-    std::fs::create_dir_all("/run/sandbox/upper").unwrap();
-    std::fs::create_dir_all("/run/sandbox/work").unwrap();
-    // SAFETY: as above.
-    must(
-        unsafe {
-            libc::mount(
-                c("overlay").as_ptr(),
-                c("/etc").as_ptr(),
-                c("overlay").as_ptr(),
-                0,
-                c("lowerdir=/etc,upperdir=/run/sandbox/upper,workdir=/run/sandbox/work")
-                    .as_ptr()
-                    .cast(),
-            )
-        },
-        "overlay on /etc",
-    );
+    overlay("/etc");
     append(
         "/etc/passwd",
         &format!(
@@ -161,10 +168,10 @@ fn sandbox() {
     let dropin = "/etc/sudoers.d/balanced-operators";
     std::fs::copy(repo().join("deploy/sudoers/balanced-operators"), dropin).unwrap();
     set_mode(dropin, 0o440);
-    // The clients where the drop-in names them.
-    mount_tmpfs("/usr/local/bin", "0755");
+    // The clients where the drop-in names them, beside the host's sudo.
+    overlay("/usr/bin");
     for exe in ["balanced-monitor", "balanced-log"] {
-        let to = format!("/usr/local/bin/{exe}");
+        let to = format!("/usr/bin/{exe}");
         std::fs::copy(binary(exe), &to).unwrap();
         set_mode(&to, 0o755);
     }
@@ -508,7 +515,7 @@ fn an_operator_monitors_and_commands_through_the_drop_in() {
         run(cmd)
     };
     let operator = |args: &[&str]| sudo(OPERATOR_UID, &[OPERATORS_GID], args);
-    let monitor = "/usr/local/bin/balanced-monitor";
+    let monitor = "/usr/bin/balanced-monitor";
     // The operator's view, through sudo as it is documented.
     let out = operator(&[monitor, "--once", "--json", "--prefix", &name]);
     assert!(out.status.success(), "{}", text(&out));
@@ -521,7 +528,7 @@ fn an_operator_monitors_and_commands_through_the_drop_in() {
     assert!(out.status.success(), "{}", text(&out));
     wait_mode(&name, "Disarmed", Duration::from_secs(5)).unwrap();
     // The logger too.
-    let out = operator(&["/usr/local/bin/balanced-log", "--help"]);
+    let out = operator(&["/usr/bin/balanced-log", "--help"]);
     assert!(out.status.success(), "{}", text(&out));
     // Nothing else as balanced, and nothing at all for someone outside the group.
     let out = operator(&["/bin/sh", "-c", "id"]);

@@ -173,7 +173,7 @@ fn run(cli: &Cli) -> Result<(), CliError> {
 }
 
 fn main() -> ExitCode {
-    let cli = Cli::parse();
+    let cli = cli_docs::parse::<Cli>();
     match run(&cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {

@@ -78,7 +78,7 @@ enum Cmd {
 }
 
 fn main() -> ExitCode {
-    let cli = Cli::parse();
+    let cli = cli_docs::parse::<Cli>();
     let result = match &cli.command {
         Some(Cmd::Plot { file, out, title }) => plot(file, out, title.as_deref()),
         Some(Cmd::Info { file }) => info(file),

@@ -77,7 +77,7 @@ enum What {
 const ONCE_TIMEOUT: Duration = Duration::from_secs(3);
 
 fn main() -> ExitCode {
-    let cli = Cli::parse();
+    let cli = cli_docs::parse::<Cli>();
     let result = match &cli.command {
         Some(Cmd::Command { what, timeout_ms }) => run_command(&cli.prefix, what, *timeout_ms),
         Some(Cmd::Drive(args)) => monitor::drive::run::run(&cli.prefix, args),

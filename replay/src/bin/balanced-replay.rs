@@ -121,7 +121,7 @@ fn run(cli: &Cli) -> Result<ExitCode, replay::ReplayError> {
 }
 
 fn main() -> ExitCode {
-    let cli = Cli::parse();
+    let cli = cli_docs::parse::<Cli>();
     match run(&cli) {
         Ok(code) => code,
         Err(e) => {

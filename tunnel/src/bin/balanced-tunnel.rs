@@ -114,7 +114,7 @@ fn tracing_init() {
 }
 
 fn real_main() -> Result<()> {
-    let cli = Cli::parse();
+    let cli = cli_docs::parse::<Cli>();
     let (role, side, drive_allow, viewer_drive, check_only) = match cli.command {
         Command::Robot(a) => (Role::Robot, a.side, a.drive_allow, None, false),
         Command::Viewer(a) => {

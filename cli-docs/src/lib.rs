@@ -1,0 +1,129 @@
+//! The manual pages and shell completions of every balanced program, generated from the same
+//! clap definition that parses its command line, so they cannot drift from it.
+//!
+//! Each program parses with [`parse`] instead of `Cli::parse()`. Started as
+//! `PROGRAM --write-cli-docs DIR` (that exact first argument, never listed in `--help`), it
+//! writes into `DIR` and exits instead of running:
+//!
+//! - `man/PROGRAM.1` and one `man/PROGRAM-SUBCOMMAND.1` per subcommand (clap_mangen);
+//! - `bash/PROGRAM`, `zsh/_PROGRAM`, `fish/PROGRAM.fish` (clap_complete), named as the
+//!   shells look them up in their vendor directories.
+//!
+//! `deploy/package.sh` runs every built program this way and installs the result.
+
+use std::ffi::OsString;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use clap::{CommandFactory, Parser};
+use clap_complete::Shell;
+
+/// The first argument that asks for the documents instead of a run.
+pub const WRITE_FLAG: &str = "--write-cli-docs";
+
+/// A document that could not be written.
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    #[error("{WRITE_FLAG} takes exactly one argument, the output directory")]
+    Usage,
+    #[error("cannot write {path}: {source}")]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+}
+
+/// `C::parse()`, unless the first argument is [`WRITE_FLAG`]: then the documents of `C` are
+/// written and the process exits (0, or 1 naming what failed).
+pub fn parse<C: Parser>() -> C {
+    let args: Vec<OsString> = std::env::args_os().collect();
+    if args.get(1).is_some_and(|a| a == WRITE_FLAG) {
+        let code = match args.get(2).filter(|_| args.len() == 3) {
+            Some(dir) => match write(C::command(), Path::new(dir)) {
+                Ok(()) => ExitCode::SUCCESS,
+                Err(e) => report(e),
+            },
+            None => report(Error::Usage),
+        };
+        std::process::exit(if code == ExitCode::SUCCESS { 0 } else { 1 });
+    }
+    C::parse()
+}
+
+fn report(e: Error) -> ExitCode {
+    eprintln!("error: {e}");
+    ExitCode::FAILURE
+}
+
+/// Writes the manual pages and the completions of `cmd` (named as installed) under `dir`.
+pub fn write(mut cmd: clap::Command, dir: &Path) -> Result<(), Error> {
+    let name = cmd.get_name().to_string();
+    let man = dir.join("man");
+    mkdir(&man)?;
+    // Subcommands' pages name their parent (`balanced-monitor-command`), as git's do.
+    cmd.build();
+    clap_mangen::generate_to(cmd.clone(), &man).map_err(|source| Error::Io {
+        path: man.clone(),
+        source,
+    })?;
+    for (shell, file) in [
+        (Shell::Bash, format!("bash/{name}")),
+        (Shell::Zsh, format!("zsh/_{name}")),
+        (Shell::Fish, format!("fish/{name}.fish")),
+    ] {
+        let path = dir.join(file);
+        mkdir(path.parent().expect("a file in a directory"))?;
+        let mut script = Vec::new();
+        clap_complete::generate(shell, &mut cmd, &name, &mut script);
+        std::fs::write(&path, script).map_err(|source| Error::Io { path, source })?;
+    }
+    Ok(())
+}
+
+fn mkdir(path: &Path) -> Result<(), Error> {
+    std::fs::create_dir_all(path).map_err(|source| Error::Io {
+        path: path.to_path_buf(),
+        source,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[derive(Parser)]
+    #[command(name = "example", version, about = "An example")]
+    struct Cli {
+        #[command(subcommand)]
+        command: Sub,
+    }
+
+    #[derive(clap::Subcommand)]
+    enum Sub {
+        /// Runs it.
+        Run {
+            #[arg(long)]
+            config: String,
+        },
+    }
+
+    #[test]
+    fn writes_pages_for_the_program_and_its_subcommands_and_three_completions() {
+        let dir = std::env::temp_dir().join(format!("cli-docs-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        write(Cli::command(), &dir).unwrap();
+        for file in [
+            "man/example.1",
+            "man/example-run.1",
+            "bash/example",
+            "zsh/_example",
+            "fish/example.fish",
+        ] {
+            let text = std::fs::read_to_string(dir.join(file)).unwrap_or_else(|e| panic!("{file}: {e}"));
+            assert!(text.contains("example"), "{file}");
+        }
+        let page = std::fs::read_to_string(dir.join("man/example-run.1")).unwrap();
+        assert!(page.contains("config"), "{page}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}
