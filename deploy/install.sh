@@ -45,6 +45,8 @@ place() {
     /usr/lib/sysusers.d/*) echo "/etc/sysusers.d/${1#/usr/lib/sysusers.d/}" ;;
     /usr/lib/tmpfiles.d/*) echo "/etc/tmpfiles.d/${1#/usr/lib/tmpfiles.d/}" ;;
     /usr/lib/udev/rules.d/*) echo "/etc/udev/rules.d/${1#/usr/lib/udev/rules.d/}" ;;
+    # vendor-completions is Debian's; zsh's own place outside the distribution's files.
+    /usr/share/zsh/vendor-completions/*) echo "$prefix/share/zsh/site-functions/${1##*/}" ;;
     /usr/*) echo "$prefix/${1#/usr/}" ;;
     *) echo "$1" ;;
     esac
