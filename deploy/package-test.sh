@@ -58,19 +58,19 @@ conffiles_expected="/etc/balanced/balanced.toml
 check_files() { local f; for f in "${expect[@]}"; do has "$f" "$files" || return 1; done; }
 check "the package holds every program, unit, manual page and completion" check_files
 check "the sudoers drop-in is root's, mode 0440" \
-    grep -qE '^-r--r----- root/root .* \./etc/sudoers\.d/balanced-operators$' <<<"$listing"
+    grep -qE '^-r--r----- (root/root|0/0) .* \./etc/sudoers\.d/balanced-operators$' <<<"$listing"
 
 dpkg-deb -e "$deb" "$scratch/control"
 check "the conffiles are /etc/balanced's and the sudoers drop-in" \
     diff <(sort "$scratch/control/conffiles") <(echo "$conffiles_expected")
 check "Depends names the C library (\$auto)" grep -qE '^Depends:.*libc6' "$scratch/control/control"
 never_start() {
-    ! grep -nE 'systemctl +(--[a-z-]+ +)*(enable|start|restart|try-restart|reload-or-restart)|deb-systemd-(invoke|helper)|#DEBHELPER#' \
+    ! grep -nE '(systemctl|deb-systemd-invoke) +(--[a-z-]+ +)*(enable|start|restart|try-restart|reload-or-restart)|deb-systemd-helper|#DEBHELPER#' \
         "$scratch"/control/{postinst,prerm,postrm}
 }
 check "no maintainer script enables, starts or restarts a service" never_start
 check "prerm stops the services on remove only" \
-    grep -q 'systemctl stop balanced-tunnel.service balanced.service' "$scratch/control/prerm"
+    grep -qE '^ +deb-systemd-invoke stop balanced-tunnel.service balanced.service' "$scratch/control/prerm"
 
 check "lintian finds no error" lintian --fail-on error "$deb"
 
@@ -103,10 +103,10 @@ check "the installed sudoers drop-in names PREFIX/bin and passes visudo" bash -c
     "grep -q '/usr/local/bin/balanced-monitor' '$sysroot/etc/sudoers.d/balanced-operators' &&
      [ \"\$(stat -c %a '$sysroot/etc/sudoers.d/balanced-operators')\" = 440 ] &&
      visudo -cf '$sysroot/etc/sudoers.d/balanced-operators'"
-same_count() { # as many files as the package's, less its generated copyright and changelog
+same_count() { # as many files as the package's, less its copyright, changelog and lintian overrides
     local installed packaged
     installed=$(find "$sysroot" -type f | wc -l)
-    packaged=$(find "$scratch/root" -type f ! -path '*/usr/share/doc/balanced/copyright' ! -path '*/changelog.Debian.gz' | wc -l)
+    packaged=$(find "$scratch/root" -type f ! -path '*/usr/share/doc/balanced/copyright' ! -path '*/changelog.Debian.gz' ! -path '*/lintian/*' | wc -l)
     [ "$installed" -eq "$packaged" ] || { echo "installed $installed files, the package has $packaged"; return 1; }
 }
 check "install.sh installs the package's files" same_count

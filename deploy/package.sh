@@ -42,6 +42,8 @@ rm -rf "$release/cli-docs"
 for program in "${PROGRAMS[@]}"; do
     "$release/$program" --write-cli-docs "$release/cli-docs"
 done
+# Debian compresses manual pages (-n: no time stamp, the same bytes every build).
+gzip -9n "$release"/cli-docs/man/*.1
 
 [ "$deb" -eq 1 ] || exit 0
 
@@ -49,7 +51,8 @@ if [ "$(cargo deb --version 2>/dev/null | awk '{print $2}')" != "$CARGO_DEB_VERS
     echo "== installing cargo-deb $CARGO_DEB_VERSION" >&2
     cargo install cargo-deb --locked --version "$CARGO_DEB_VERSION" >&2
 fi
-# dpkg-shlibdeps fills $auto (the libraries the binaries link), strip keeps them small.
+# dpkg-shlibdeps fills $auto (the libraries the binaries link); --strip drops the release
+# profile's line tables (a fifth of the size).
 for tool in dpkg-shlibdeps strip; do
     if ! command -v "$tool" >/dev/null 2>&1; then
         echo "== installing dpkg-dev and binutils (for $tool)" >&2
@@ -61,6 +64,6 @@ done
 
 echo "== cargo deb" >&2
 # cargo deb prints the package's path as its last line.
-deb_path=$(cargo deb --no-build --locked -p daemon | tail -n 1)
+deb_path=$(cargo deb --no-build --locked --strip -p daemon | tail -n 1)
 [ -f "$deb_path" ] || { echo "package.sh: cargo deb made no package ($deb_path)" >&2; exit 1; }
 echo "$deb_path"

@@ -13,7 +13,6 @@
 
 use std::ffi::OsString;
 use std::path::{Path, PathBuf};
-use std::process::ExitCode;
 
 use clap::{CommandFactory, Parser};
 use clap_complete::Shell;
@@ -38,25 +37,22 @@ pub enum Error {
 pub fn parse<C: Parser>() -> C {
     let args: Vec<OsString> = std::env::args_os().collect();
     if args.get(1).is_some_and(|a| a == WRITE_FLAG) {
-        let code = match args.get(2).filter(|_| args.len() == 3) {
-            Some(dir) => match write(C::command(), Path::new(dir)) {
-                Ok(()) => ExitCode::SUCCESS,
-                Err(e) => report(e),
-            },
-            None => report(Error::Usage),
+        let written = match args.get(2).filter(|_| args.len() == 3) {
+            Some(dir) => write(C::command(), Path::new(dir)),
+            None => Err(Error::Usage),
         };
-        std::process::exit(if code == ExitCode::SUCCESS { 0 } else { 1 });
+        if let Err(e) = written {
+            eprintln!("error: {e}");
+            std::process::exit(1);
+        }
+        std::process::exit(0);
     }
     C::parse()
 }
 
-fn report(e: Error) -> ExitCode {
-    eprintln!("error: {e}");
-    ExitCode::FAILURE
-}
-
 /// Writes the manual pages and the completions of `cmd` (named as installed) under `dir`.
-pub fn write(mut cmd: clap::Command, dir: &Path) -> Result<(), Error> {
+pub fn write(cmd: clap::Command, dir: &Path) -> Result<(), Error> {
+    let mut cmd = without_help_subcommand(cmd);
     let name = cmd.get_name().to_string();
     let man = dir.join("man");
     mkdir(&man)?;
@@ -78,6 +74,23 @@ pub fn write(mut cmd: clap::Command, dir: &Path) -> Result<(), Error> {
         std::fs::write(&path, script).map_err(|source| Error::Io { path, source })?;
     }
     Ok(())
+}
+
+/// clap's generated `help` subcommands would each get a page of their own that says nothing
+/// (`PROGRAM-help-SUBCOMMAND.1`); `--help` stays.
+fn without_help_subcommand(cmd: clap::Command) -> clap::Command {
+    let names: Vec<String> = cmd
+        .get_subcommands()
+        .map(|sub| sub.get_name().to_string())
+        .collect();
+    let cmd = if names.is_empty() {
+        cmd
+    } else {
+        cmd.disable_help_subcommand(true)
+    };
+    names.iter().fold(cmd, |cmd, name| {
+        cmd.mut_subcommand(name, without_help_subcommand)
+    })
 }
 
 fn mkdir(path: &Path) -> Result<(), Error> {
@@ -119,9 +132,11 @@ mod tests {
             "zsh/_example",
             "fish/example.fish",
         ] {
-            let text = std::fs::read_to_string(dir.join(file)).unwrap_or_else(|e| panic!("{file}: {e}"));
+            let text =
+                std::fs::read_to_string(dir.join(file)).unwrap_or_else(|e| panic!("{file}: {e}"));
             assert!(text.contains("example"), "{file}");
         }
+        assert!(!dir.join("man/example-help.1").exists());
         let page = std::fs::read_to_string(dir.join("man/example-run.1")).unwrap();
         assert!(page.contains("config"), "{page}");
         std::fs::remove_dir_all(&dir).unwrap();

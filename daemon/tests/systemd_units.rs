@@ -73,10 +73,7 @@ fn verify_unit(name: &str, unit_text: &str, tag: &str) -> (bool, Vec<String>) {
     std::fs::create_dir_all(&dir).unwrap();
     let unit = dir.join(name);
     let text = unit_text
-        .replace(
-            "/usr/bin/balanced-tunnel",
-            env!("CARGO_BIN_EXE_balanced"),
-        )
+        .replace("/usr/bin/balanced-tunnel", env!("CARGO_BIN_EXE_balanced"))
         .replace("/usr/bin/balanced", env!("CARGO_BIN_EXE_balanced"));
     assert_ne!(
         text, unit_text,
@@ -479,9 +476,7 @@ fn the_tunnel_unit_verifies_and_stays_off_the_control_loop() {
     let s = "Service";
     let exec = one(&e, s, "ExecStart");
     assert!(
-        exec.starts_with(
-            "/usr/bin/balanced-tunnel robot --zenoh /etc/balanced/tunnel/robot.json5"
-        ),
+        exec.starts_with("/usr/bin/balanced-tunnel robot --zenoh /etc/balanced/tunnel/robot.json5"),
         "{exec}"
     );
     assert!(

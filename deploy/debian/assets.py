@@ -1,7 +1,8 @@
 #!/usr/bin/env python3
 """Prints the package's files, one `SOURCE<TAB>DEST<TAB>MODE` line each, from the one list of
 them: [package.metadata.deb] assets in daemon/Cargo.toml, globs expanded as cargo deb expands
-them (sources relative to daemon/, target/release/ in the build's target directory).
+them (sources relative to daemon/, target/release/ in the build's target directory), less
+the lintian overrides, which only the package has.
 
   assets.py TARGET_DIR
 """
@@ -22,6 +23,8 @@ def main() -> int:
     manifest = tomllib.loads((CRATE / "Cargo.toml").read_text())
     assets = manifest["package"]["metadata"]["deb"]["assets"]
     for source, dest, mode in assets:
+        if dest.startswith("usr/share/lintian/"):
+            continue  # the package's own, meaningless elsewhere
         if source.startswith("target/release/"):
             pattern = str(target / "release" / source.removeprefix("target/release/"))
         else:
