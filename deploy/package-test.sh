@@ -69,7 +69,7 @@ never_start() {
         "$scratch"/control/{postinst,prerm,postrm}
 }
 check "no maintainer script enables, starts or restarts a service" never_start
-check "prerm stops the services on remove only" \
+check "prerm stops the services (on remove)" \
     grep -qE '^ +deb-systemd-invoke stop balanced-tunnel.service balanced.service' "$scratch/control/prerm"
 
 check "lintian finds no error" lintian --fail-on error "$deb"
