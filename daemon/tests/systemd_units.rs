@@ -147,17 +147,13 @@ fn the_unit_has_what_real_time_and_iceoryx2_need() {
     assert_eq!(one(&e, s, "User"), "balanced");
     assert_eq!(one(&e, s, "Group"), "balanced");
 
-    // Real time: the limits, the two capabilities, and nothing that refuses SCHED_FIFO.
+    // Real time: the two limits (no capability: they are what lets an unprivileged process take
+    // SCHED_FIFO and mlockall), and nothing that refuses SCHED_FIFO.
     let rtprio: u32 = one(&e, s, "LimitRTPRIO").parse().unwrap();
-    assert!((1..=99).contains(&rtprio));
+    assert!((80..=99).contains(&rtprio), "rt.priority = 80 needs LimitRTPRIO >= 80");
     assert_eq!(one(&e, s, "LimitMEMLOCK"), "infinity");
-    let caps = one(&e, s, "AmbientCapabilities");
-    assert!(
-        caps.contains("CAP_SYS_NICE") && caps.contains("CAP_IPC_LOCK"),
-        "{caps}"
-    );
-    let bounding = one(&e, s, "CapabilityBoundingSet");
-    assert!(bounding.contains("CAP_SYS_NICE") && bounding.contains("CAP_IPC_LOCK"));
+    assert_eq!(one(&e, s, "AmbientCapabilities"), "");
+    assert_eq!(one(&e, s, "CapabilityBoundingSet"), "");
     assert!(!one(&e, s, "CPUAffinity").is_empty());
     assert!(
         e.iter().all(|(_, k, _)| k != "RestrictRealtime"),
@@ -186,28 +182,18 @@ fn the_unit_has_what_real_time_and_iceoryx2_need() {
     let families: Vec<_> = one(&e, s, "RestrictAddressFamilies")
         .split_whitespace()
         .collect();
-    assert_eq!(families, ["AF_CAN", "AF_UNIX", "AF_NETLINK"]);
+    assert_eq!(families, ["AF_CAN", "AF_UNIX"]);
 }
 
-#[test]
-fn the_system_call_filter_allows_the_real_time_calls() {
-    let e = entries(&read("deploy/systemd/balanced.service"));
-    let filters = values(&e, "Service", "SystemCallFilter");
-    assert!(
-        filters.iter().all(|f| !f.starts_with('~')),
-        "deny lists are not checked here: {filters:?}"
-    );
-    let mut allowed = Vec::new();
-    let mut pending: Vec<String> = filters
-        .iter()
-        .flat_map(|f| f.split_whitespace())
-        .map(str::to_owned)
-        .collect();
+/// The system calls of the filter groups and calls in `items`, groups expanded recursively
+/// (`@resources` inside `@system-service`) with `systemd-analyze syscall-filter`.
+fn expand_syscalls<'a>(items: impl Iterator<Item = &'a str>) -> Vec<String> {
+    let mut calls = Vec::new();
+    let mut pending: Vec<String> = items.map(str::to_owned).collect();
     let mut expanded = Vec::new();
-    // Groups list nested groups (`@resources` inside `@system-service`): expand them all.
     while let Some(item) = pending.pop() {
         if !item.starts_with('@') {
-            allowed.push(item);
+            calls.push(item);
             continue;
         }
         if expanded.contains(&item) {
@@ -226,7 +212,28 @@ fn the_system_call_filter_allows_the_real_time_calls() {
         );
         expanded.push(item);
     }
-    assert!(expanded.len() > 1, "{filters:?} expanded to nothing");
+    calls
+}
+
+#[test]
+fn the_system_call_filter_allows_the_real_time_calls() {
+    let e = entries(&read("deploy/systemd/balanced.service"));
+    let filters = values(&e, "Service", "SystemCallFilter");
+    let words = || filters.iter().flat_map(|f| f.split_whitespace());
+    let (deny, allow): (Vec<&str>, Vec<&str>) = (
+        words().filter_map(|w| w.strip_prefix('~')).collect(),
+        words().filter(|w| !w.starts_with('~')).collect(),
+    );
+    // The deny lines are whole lines starting with `~`.
+    assert!(
+        filters
+            .iter()
+            .all(|f| f.starts_with('~') || !f.contains('~')),
+        "{filters:?}"
+    );
+    let allowed = expand_syscalls(allow.into_iter());
+    let denied = expand_syscalls(deny.into_iter());
+    assert!(allowed.len() > 100, "{filters:?} allows almost nothing");
     for call in [
         "sched_setscheduler",
         "sched_setaffinity",
@@ -236,7 +243,7 @@ fn the_system_call_filter_allows_the_real_time_calls() {
         "clock_gettime",
     ] {
         assert!(
-            allowed.iter().any(|a| a == call),
+            allowed.iter().any(|a| a == call) && !denied.iter().any(|d| d == call),
             "SystemCallFilter= blocks {call}"
         );
     }
@@ -393,7 +400,7 @@ fn the_sandbox_keeps_only_the_device_and_sockets_the_daemon_uses() {
 }
 
 /// The figure recorded in docs/daemon.md ("Exposure").
-const RECORDED_EXPOSURE: f64 = 1.6;
+const RECORDED_EXPOSURE: f64 = 1.2;
 
 #[test]
 fn the_exposure_score_is_the_one_recorded() {

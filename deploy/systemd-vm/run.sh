@@ -60,7 +60,7 @@ T_START="$(now)"
 # units, guest files) changes the image's key, and the next run rebuilds the image.
 SUITE=bookworm
 PACKAGES=(
-    systemd systemd-sysv udev dbus kmod iproute2 can-utils sudo procps
+    systemd systemd-sysv udev dbus kmod iproute2 can-utils sudo procps openssl
     linux-image-amd64
 )
 # Units that cost boot time and do nothing for a test VM.
