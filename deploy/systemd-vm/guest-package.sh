@@ -113,7 +113,10 @@ t_setup() {
     # An iceoryx2 root and segment prefix of its own: the daemon's root is the balanced user's.
     sed -e 's#^root-path = .*#root-path = "/root/sim/iox2/"#' -e 's#^prefix = .*#prefix = "vmsim_"#' \
         /etc/balanced/iceoryx2.toml > /root/sim/iceoryx2.toml
+    # SCHED_FIFO below the daemon's RT thread, on the other CPU: under emulation a CFS simulator
+    # misses its periods and the daemon faults on stale sensors.
     systemd-run --unit=balanced-sim --property=Environment=BALANCED_IOX2_CONFIG=/root/sim/iceoryx2.toml \
+        -p CPUSchedulingPolicy=fifo -p CPUSchedulingPriority=70 -p CPUAffinity=0 \
         /usr/bin/balanced-sim run --bus can:can0 --config /root/sim/sim.toml --scenario calm \
         || fail "systemd-run balanced-sim"
     sleep 2
@@ -171,7 +174,7 @@ check "security: systemd-analyze security on the running unit, exposure <= 1.2" 
 # --- operators ------------------------------------------------------------------------------------
 t_arm() {
     as_operator /usr/bin/balanced-monitor command arm || fail "operator's arm"
-    wait_mode Running 20 || fail "not Running"
+    wait_mode Running 20 || { journalctl -u balanced.service -b --no-pager -o cat -n 15; fail "not Running"; }
     echo "$(now)" > /root/t_running
     if runuser -u outsider -- sudo -n -u balanced /usr/bin/balanced-monitor command disarm 2>&1; then
         fail "a user outside balanced-operators could command"
@@ -183,15 +186,11 @@ check "operators: arm through the sudoers drop-in -> Running; an outsider is ref
 
 # --- upgrade while running --------------------------------------------------------------------
 t_upgrade() {
-    local pid0 pid1 v0 v1 d=/root/upgrade
+    local pid0 pid1 v0 v1
     pid0="$(main_pid)"
     v0="$(dpkg-query -W -f '${Version}' balanced)"
-    rm -rf "$d" && mkdir -p "$d" && dpkg-deb -R "$DEB" "$d/pkg" || fail "dpkg-deb -R"
-    sed -i "s/^Version: .*/Version: ${v0}+vmtest1/" "$d/pkg/DEBIAN/control"
-    echo "# changed by the upgrade" >> "$d/pkg/etc/balanced/balanced.toml"
-    # Uncompressed: xz under emulation takes minutes.
-    dpkg-deb -Znone --root-owner-group --build "$d/pkg" "$d/new.deb" >/dev/null || fail "dpkg-deb --build"
-    DEBIAN_FRONTEND=noninteractive dpkg -i --force-confold "$d/new.deb" || fail "dpkg -i the upgrade"
+    # Rebuilt by the host (package-test.sh): version +vmtest1, a line added to balanced.toml.
+    DEBIAN_FRONTEND=noninteractive dpkg -i --force-confold "$VM_FILES/balanced-upgrade.deb" || fail "dpkg -i the upgrade"
     v1="$(dpkg-query -W -f '${Version}' balanced)"
     pid1="$(main_pid)"
     echo "version $v0 -> $v1; MainPID $pid0 -> $pid1; mode $(mode)"

@@ -34,6 +34,15 @@ FILES="$CARGO_TARGET_DIR/systemd-vm/package-files"
 rm -rf "$FILES"
 mkdir -p "$FILES/config"
 cp "$DEB" "$FILES/balanced.deb"
+# The upgrade: the same package with a bumped version and a changed shipped balanced.toml (the
+# guest keeps its own edit). Built here, uncompressed: (de)compressing under emulation is slow.
+rm -rf "$FILES/up"
+dpkg-deb -R "$DEB" "$FILES/up"
+sed -i 's/^Version: \(.*\)/Version: \1+vmtest1/' "$FILES/up/DEBIAN/control"
+[[ -f "$FILES/up/etc/balanced/balanced.toml" ]] || die "the package ships no /etc/balanced/balanced.toml"
+echo "# changed by the upgrade" >> "$FILES/up/etc/balanced/balanced.toml"
+dpkg-deb -Znone --root-owner-group --build "$FILES/up" "$FILES/balanced-upgrade.deb" >/dev/null
+rm -rf "$FILES/up"
 # The simulator's configuration and the tunnel's templates, which the robot's package need not
 # ship.
 cp "$ROOT"/deploy/config/*.toml "$FILES/config/"
