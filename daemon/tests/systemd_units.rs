@@ -150,7 +150,10 @@ fn the_unit_has_what_real_time_and_iceoryx2_need() {
     // Real time: the two limits (no capability: they are what lets an unprivileged process take
     // SCHED_FIFO and mlockall), and nothing that refuses SCHED_FIFO.
     let rtprio: u32 = one(&e, s, "LimitRTPRIO").parse().unwrap();
-    assert!((80..=99).contains(&rtprio), "rt.priority = 80 needs LimitRTPRIO >= 80");
+    assert!(
+        (80..=99).contains(&rtprio),
+        "rt.priority = 80 needs LimitRTPRIO >= 80"
+    );
     assert_eq!(one(&e, s, "LimitMEMLOCK"), "infinity");
     assert_eq!(one(&e, s, "AmbientCapabilities"), "");
     assert_eq!(one(&e, s, "CapabilityBoundingSet"), "");
