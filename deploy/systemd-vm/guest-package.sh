@@ -100,8 +100,11 @@ t_setup() {
     mkdir -p /etc/systemd/system/balanced.service.d
     printf '[Service]\n# test VM: 2 vCPUs, the RT thread on CPU 1\nCPUAffinity=0\n' \
         > /etc/systemd/system/balanced.service.d/vm-cpus.conf
-    sed -i 's/^cpu = 3 /cpu = 1 /' /etc/balanced/balanced.toml
-    grep -n '^cpu = ' /etc/balanced/balanced.toml
+    # Emulation stalls the guest for tens of ms at times: the sensors' staleness limit at its
+    # bound (100 ms; 20 shipped) instead of a fault on an IMU frame 25 ms late.
+    sed -i -e 's/^cpu = 3 /cpu = 1 /' -e 's/^sensor_stale_min_ms = .*/sensor_stale_min_ms = 100.0/' \
+        /etc/balanced/balanced.toml
+    grep -n -e '^cpu = ' -e '^sensor_stale_min_ms' /etc/balanced/balanced.toml
     grep -q '^cpu = 1 ' /etc/balanced/balanced.toml || fail "could not edit rt.cpu"
     systemctl daemon-reload
     useradd -m op && usermod -aG balanced-operators op
@@ -113,10 +116,8 @@ t_setup() {
     # An iceoryx2 root and segment prefix of its own: the daemon's root is the balanced user's.
     sed -e 's#^root-path = .*#root-path = "/root/sim/iox2/"#' -e 's#^prefix = .*#prefix = "vmsim_"#' \
         /etc/balanced/iceoryx2.toml > /root/sim/iceoryx2.toml
-    # SCHED_FIFO below the daemon's RT thread, on the other CPU: under emulation a CFS simulator
-    # misses its periods and the daemon faults on stale sensors.
+    # Not SCHED_FIFO: under emulation a real-time simulator starves everything else in the guest.
     systemd-run --unit=balanced-sim --property=Environment=BALANCED_IOX2_CONFIG=/root/sim/iceoryx2.toml \
-        -p CPUSchedulingPolicy=fifo -p CPUSchedulingPriority=70 -p CPUAffinity=0 \
         /usr/bin/balanced-sim run --bus can:can0 --config /root/sim/sim.toml --scenario calm \
         || fail "systemd-run balanced-sim"
     sleep 2
