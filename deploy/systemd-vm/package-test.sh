@@ -51,7 +51,7 @@ cp "$ROOT"/deploy/tunnel/make-certs.sh "$ROOT"/deploy/tunnel/robot.json5 "$ROOT"
 export SYSTEMD_VM_RESULTS="${SYSTEMD_VM_RESULTS:-$CARGO_TARGET_DIR/systemd-vm/package-results}"
 S0=$SECONDS
 rc=0
-"$ROOT/deploy/systemd-vm/run.sh" --files "$FILES" --timeout 600 "$ROOT/deploy/systemd-vm/guest-package.sh" || rc=$?
+"$ROOT/deploy/systemd-vm/run.sh" --files "$FILES" --timeout 840 "$ROOT/deploy/systemd-vm/guest-package.sh" || rc=$?
 OUT="$SYSTEMD_VM_RESULTS/out"
 [[ -f "$OUT/guest.log" ]] && grep -E '^(PASS|FAIL) |passed, ' "$OUT/guest.log" >&2
 say "figures:"
