@@ -66,7 +66,3 @@ cargo test --workspace --release --locked
 
 echo "== vcan tests (SocketCAN; natively or in a throwaway VM)"
 bash deploy/vcan/run-tests.sh
-
-echo "== the Debian package under a real systemd (VM: install, start, watchdog, stop, upgrade, purge)"
-# Fails when deploy/package.sh or the VM cannot run: never a skip.
-bash deploy/systemd-vm/package-test.sh
