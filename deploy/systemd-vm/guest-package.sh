@@ -295,10 +295,13 @@ t_start_limit() {
     systemctl reset-failed balanced.service 2>/dev/null
     systemctl start balanced.service || fail "start"
     local n pid
+    # SIGABRT, a crash's signal: Rust's runtime catches an outside SIGSEGV once (its stack
+    # overflow handler, which then restores the default and returns), so a SIGSEGV sent with
+    # kill is not a crash the first time.
     for n in 1 2 3; do
         pid="$(main_pid)"
-        kill -SEGV "$pid"
-        echo "SIGSEGV $n to $pid"
+        kill -ABRT "$pid"
+        echo "SIGABRT $n to $pid"
         sleep 0.5
         for ((i = 0; i < 150; i++)); do
             s="$(systemctl is-active balanced.service)"
@@ -317,7 +320,7 @@ t_start_limit() {
     [[ "$(systemctl is-active balanced.service)" == failed ]] || fail "restarted after the start limit"
     restore
 }
-check "restart: SIGSEGV restarts it (Restart=on-failure), the 4th start in 60 s is refused (StartLimitBurst=3)" t_start_limit
+check "restart: SIGABRT restarts it (Restart=on-failure), the 4th start in 60 s is refused (StartLimitBurst=3)" t_start_limit
 
 # --- bad input ------------------------------------------------------------------------------
 # start_fails WHAT PATTERN: `systemctl start` fails, the journal holds PATTERN, no restart.
@@ -408,20 +411,29 @@ t_tunnel() {
     sleep 3
     systemctl is-active balanced-tunnel.service || { journalctl -u balanced-tunnel --no-pager -n 20; fail "not active"; }
     ss -ulpn | grep 7447 || fail "nothing listens on UDP 7447"
-    # A viewer on the same machine, with an iceoryx2 root of its own.
-    sed -e 's#^root-path = .*#root-path = "/root/viewer-iox2/"#' /etc/balanced/iceoryx2.toml > /root/viewer-iox2.toml
-    sed -e 's#robot.local#localhost#' "$VM_FILES/viewer.json5" > /root/viewer.json5
+    # A viewer on the same machine, with an iceoryx2 root and shared-memory prefix of its own
+    # (root may not use the balanced user's: the daemon's protection refuses shared memory of
+    # another owner under its prefix).
+    sed -e 's#^root-path = .*#root-path = "/root/viewer-iox2/"#' -e 's#^prefix = .*#prefix = "viewer_"#' \
+        /etc/balanced/iceoryx2.toml > /root/viewer-iox2.toml
+    # The viewer's password, as make-certs.sh wrote it (users.txt: "viewer:PASSWORD").
+    local password
+    password="$(sed -n 's/^viewer://p' /etc/balanced/tunnel/users.txt)"
+    [[ -n "$password" ]] || fail "no viewer password in users.txt"
+    sed -e 's#robot.local#localhost#' -e "s#CHANGE-ME#$password#" "$VM_FILES/viewer.json5" > /root/viewer.json5
     BALANCED_IOX2_CONFIG=/root/viewer-iox2.toml systemd-run --unit=viewer \
         --property=Environment=BALANCED_IOX2_CONFIG=/root/viewer-iox2.toml \
         /usr/bin/balanced-tunnel viewer --zenoh /root/viewer.json5
     local m=""
-    local end=$((SECONDS + 20))
+    local end=$((SECONDS + 60)) out=""
     while (( SECONDS < end )); do
-        m="$(BALANCED_IOX2_CONFIG=/root/viewer-iox2.toml balanced-monitor --once --json 2>/dev/null | mode_of)"
+        out="$(BALANCED_IOX2_CONFIG=/root/viewer-iox2.toml balanced-monitor --once --json 2>&1)"
+        m="$(mode_of <<<"$out")"
         [[ -n "$m" ]] && break
         sleep 0.5
     done
     echo "viewer side sees: $m"
+    [[ -n "$m" ]] || echo "the viewer's monitor said: $(tail -n 3 <<<"$out")"
     systemctl stop viewer.service balanced-tunnel.service
     restore
     [[ -n "$m" ]] || { journalctl -u viewer --no-pager -n 10; fail "no state across the tunnel"; }
