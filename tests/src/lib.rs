@@ -565,6 +565,26 @@ impl Collector {
     }
 }
 
+/// Substitutions of deploy/config/paper.toml that put the staleness, heartbeat and telemetry
+/// limits at their bounds (docs/daemon.md, Bounds): a stall of the shared host, or of an
+/// emulated VM, must not end a test as a fault.
+pub fn limits_at_bounds() -> Vec<(&'static str, String)> {
+    vec![
+        (
+            "sensor_stale_min_ms = 50.0",
+            "sensor_stale_min_ms = 100.0".into(),
+        ),
+        (
+            "heartbeat_timeout_ms = 300.0",
+            "heartbeat_timeout_ms = 500.0".into(),
+        ),
+        (
+            "telemetry_period_ms = 50.0",
+            "telemetry_period_ms = 200.0".into(),
+        ),
+    ]
+}
+
 /// Substitutions of deploy/config/paper.toml for a robot at rest at the origin until an
 /// operator commands it (`reference.kind = "commands"`), the set-up of the velocity lease's
 /// tests: with the paper's circle and its initial pose error the robot still drives to the

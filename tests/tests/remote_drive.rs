@@ -501,6 +501,15 @@ fn a_viewer_not_allowed_to_drive_only_stops_the_robot() {
     );
 }
 
+/// No command reached the loop since `from` (200 ms for a late one), and it kept running.
+fn nothing_reached_the_loop(rig: &Rig, from: u64) {
+    std::thread::sleep(Duration::from_millis(200));
+    let states = rig.collector.snapshot().states;
+    let got = inputs(&states, from, monotonic_ns());
+    assert!(got.is_empty(), "inputs reached the loop: {got:?}");
+    assert_running_throughout(&states, &rig.system);
+}
+
 #[test]
 fn with_nobody_allowed_nobody_commands_the_robot_not_even_an_e_stop() {
     let rig = Rig::start("drive-off", 13);
@@ -512,11 +521,7 @@ fn with_nobody_allowed_nobody_commands_the_robot_not_even_an_e_stop() {
     for args in [&["arm"][..], &["velocity", "0.1", "0"], &["estop"]] {
         unanswered(&domain, &prefix, args);
     }
-    std::thread::sleep(Duration::from_millis(200));
-    let states = rig.collector.snapshot().states;
-    let got = inputs(&states, from, monotonic_ns());
-    assert!(got.is_empty(), "inputs reached the loop: {got:?}");
-    assert_running_throughout(&states, &rig.system);
+    nothing_reached_the_loop(&rig, from);
     let robot_log = stopped(robot_side);
     assert!(robot_log.contains("commands: none taken"), "{robot_log}");
     assert!(!robot_log.contains("received="), "{robot_log}");
@@ -544,11 +549,7 @@ fn a_rogue_certificate_gets_neither_telemetry_nor_commands() {
     for args in [&["estop"][..], &["arm"], &["velocity", "0.1", "0"]] {
         unanswered(&domain, &prefix, args);
     }
-    std::thread::sleep(Duration::from_millis(200));
-    let states = rig.collector.snapshot().states;
-    let got = inputs(&states, from, monotonic_ns());
-    assert!(got.is_empty(), "inputs reached the loop: {got:?}");
-    assert_running_throughout(&states, &rig.system);
+    nothing_reached_the_loop(&rig, from);
     let robot_log = stopped(robot_side);
     assert_eq!(counts(&robot_log)["received"], 0, "{robot_log}");
 }

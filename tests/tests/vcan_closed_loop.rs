@@ -44,24 +44,16 @@ fn run_case(case: &str, surface: Surface, reference_lines: &str, reference: Refe
         Some("can:vcan0"),
         scenario,
         &[
-            (CIRCLE, reference_lines.to_string()),
-            (
-                "surface = \"paper\"",
-                format!("surface = \"{}\"", surface.name()),
-            ),
-            (
-                "sensor_stale_min_ms = 50.0",
-                "sensor_stale_min_ms = 100.0".into(),
-            ),
-            (
-                "heartbeat_timeout_ms = 300.0",
-                "heartbeat_timeout_ms = 500.0".into(),
-            ),
-            (
-                "telemetry_period_ms = 50.0",
-                "telemetry_period_ms = 200.0".into(),
-            ),
-        ],
+            vec![
+                (CIRCLE, reference_lines.to_string()),
+                (
+                    "surface = \"paper\"",
+                    format!("surface = \"{}\"", surface.name()),
+                ),
+            ],
+            limits_at_bounds(),
+        ]
+        .concat(),
         &[(
             "watchdog_timeout_ms = 100.0",
             "watchdog_timeout_ms = 400.0".into(),

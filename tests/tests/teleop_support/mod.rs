@@ -27,22 +27,8 @@ pub fn start_with(test: &str, more: &[(&str, String)]) -> (System, Collector) {
             "start = [0.5, -0.2, 1.0471975511965976]",
             "start = [0.0, 0.0, 0.0]".into(),
         ),
-        // A stall of the shared host, or of the emulated VM the gamepad test runs in, must
-        // not end the drive as a fault: the staleness, heartbeat and telemetry limits at
-        // their bounds (docs/daemon.md, Bounds), as tests/tests/vcan_closed_loop.rs has them.
-        (
-            "sensor_stale_min_ms = 50.0",
-            "sensor_stale_min_ms = 100.0".into(),
-        ),
-        (
-            "heartbeat_timeout_ms = 300.0",
-            "heartbeat_timeout_ms = 500.0".into(),
-        ),
-        (
-            "telemetry_period_ms = 50.0",
-            "telemetry_period_ms = 200.0".into(),
-        ),
     ]);
+    subs.extend(limits_at_bounds());
     let system = System::start(
         test,
         None,
