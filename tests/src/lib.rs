@@ -565,9 +565,7 @@ impl Collector {
     }
 }
 
-/// Substitutions of deploy/config/paper.toml that put the staleness, heartbeat and telemetry
-/// limits at their bounds (docs/daemon.md, Bounds): a stall of the shared host, or of an
-/// emulated VM, must not end a test as a fault.
+/// paper.toml's staleness, heartbeat and telemetry limits at their bounds: a host stall is no fault.
 pub fn limits_at_bounds() -> Vec<(&'static str, String)> {
     vec![
         (
