@@ -5,6 +5,8 @@
 #   $VM_FILES/balanced.deb   the package under test
 #   $VM_FILES/config/        deploy/config (the simulator's configuration)
 #   $VM_OUT/figures.txt      the measured figures (the host prints them)
+#   $1                       optional: a regular expression; only the checks whose names match
+#                            it run (a debugging aid: such a partial run always fails)
 #
 # The VM has 2 vCPUs; the shipped configuration pins the RT thread to CPU 3 and the unit keeps
 # the rest on CPUs 0-2. Here the owner's edit of /etc/balanced/balanced.toml says rt.cpu = 1 and
@@ -16,6 +18,8 @@ OUT="$VM_OUT"
 CAN_LOG=/root/can.log
 FAILED=()
 PASSED=0
+ONLY="${1:-}"
+NOT_RUN=0
 fig() { echo "$*" | tee -a "$OUT/figures.txt"; }
 now() { date +%s.%N; }
 uptime_s() { cut -d' ' -f1 /proc/uptime; }
@@ -26,6 +30,10 @@ sub() { awk -v a="$1" -v b="$2" 'BEGIN { printf "%.2f", b - a }'; }
 check() {
     local name="$1"
     shift
+    if [[ -n "$ONLY" && ! "$name" =~ $ONLY ]]; then
+        NOT_RUN=$((NOT_RUN + 1))
+        return 0
+    fi
     echo "=== $name"
     if "$@" 2>&1 | sed 's/^/    /'; (( PIPESTATUS[0] == 0 )); then
         echo "PASS $name"
@@ -424,7 +432,8 @@ t_tunnel() {
     BALANCED_IOX2_CONFIG=/root/viewer-iox2.toml systemd-run --unit=viewer \
         --property=Environment=BALANCED_IOX2_CONFIG=/root/viewer-iox2.toml \
         /usr/bin/balanced-tunnel viewer --zenoh /root/viewer.json5
-    local m=""
+    local m="" t0
+    t0="$(now)"
     local end=$((SECONDS + 60)) out=""
     while (( SECONDS < end )); do
         out="$(BALANCED_IOX2_CONFIG=/root/viewer-iox2.toml balanced-monitor --once --json 2>&1)"
@@ -433,10 +442,15 @@ t_tunnel() {
         sleep 0.5
     done
     echo "viewer side sees: $m"
-    [[ -n "$m" ]] || echo "the viewer's monitor said: $(tail -n 3 <<<"$out")"
+    [[ -n "$m" ]] && fig "viewer started -> the daemon's state in the viewer's domain: $(sub "$t0" "$(now)") s"
+    [[ -n "$m" ]] || echo "the viewer's monitor said: $(tail -n 3 <<<"$out"); the robot's: $(mode)"
     systemctl stop viewer.service balanced-tunnel.service
     restore
-    [[ -n "$m" ]] || { journalctl -u viewer --no-pager -n 10; fail "no state across the tunnel"; }
+    [[ -n "$m" ]] || {
+        journalctl -u balanced-tunnel --no-pager -n 15 -o cat
+        journalctl -u viewer --no-pager -n 30 -o cat
+        fail "no state across the tunnel"
+    }
 }
 check "tunnel: balanced-tunnel.service starts, a viewer on loopback gets the daemon's state" t_tunnel
 
@@ -462,7 +476,10 @@ check "remove keeps the configuration, purge removes it, recordings stay" t_remo
 fig "uptime at the guest script's end: $(uptime_s) s"
 [[ -f /root/t_running ]] && fig "guest uptime when Running: $(awk -v r="$(cat /root/t_running)" -v n="$(now)" -v u="$(uptime_s)" 'BEGIN { printf "%.1f", u - (n - r) }') s"
 [[ -f /root/t_running ]] && fig "systemctl start -> Running (arm included): $(sub "$(cat /root/t_start)" "$(cat /root/t_running)") s"
+# The whole journal, for a failure's post-mortem on the host.
+(( ${#FAILED[@]} == 0 )) || journalctl -b --no-pager -o short-monotonic > "$OUT/journal.txt" 2>&1
 echo
 echo "$PASSED passed, ${#FAILED[@]} failed"
 for f in "${FAILED[@]}"; do echo "FAILED: $f"; done
+(( NOT_RUN == 0 )) || { echo "partial run: $NOT_RUN checks not run (only '$ONLY')"; exit 1; }
 (( ${#FAILED[@]} == 0 ))

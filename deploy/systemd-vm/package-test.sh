@@ -5,8 +5,9 @@
 # upgrade, watchdog, stop, restart limits, bad input, tunnel, remove and purge. Each check
 # prints PASS or FAIL; any FAIL, or a VM that does not run, fails this script.
 #
-# Usage: deploy/systemd-vm/package-test.sh [--deb FILE]
-#   --deb FILE  test this package instead of building one
+# Usage: deploy/systemd-vm/package-test.sh [--deb FILE] [--only REGEX]
+#   --deb FILE    test this package instead of building one
+#   --only REGEX  run only the checks whose names match (debugging: a partial run fails)
 # Environment: as run.sh (CARGO_TARGET_DIR, SYSTEMD_VM_RESULTS, ...).
 set -euo pipefail
 
@@ -16,10 +17,12 @@ say() { printf '[package-test] %s\n' "$*" >&2; }
 die() { say "FAIL: $*"; exit 1; }
 
 DEB=""
+ONLY=()
 while (( $# )); do
     case "$1" in
         --deb) DEB="$(realpath "$2")"; shift 2 ;;
-        *) die "usage: $0 [--deb FILE]" ;;
+        --only) ONLY=("$2"); shift 2 ;;
+        *) die "usage: $0 [--deb FILE] [--only REGEX]" ;;
     esac
 done
 if [[ -z "$DEB" ]]; then
@@ -51,7 +54,7 @@ cp "$ROOT"/deploy/tunnel/make-certs.sh "$ROOT"/deploy/tunnel/robot.json5 "$ROOT"
 export SYSTEMD_VM_RESULTS="${SYSTEMD_VM_RESULTS:-$CARGO_TARGET_DIR/systemd-vm/package-results}"
 S0=$SECONDS
 rc=0
-"$ROOT/deploy/systemd-vm/run.sh" --files "$FILES" --timeout 840 "$ROOT/deploy/systemd-vm/guest-package.sh" || rc=$?
+"$ROOT/deploy/systemd-vm/run.sh" --files "$FILES" --timeout 840 "$ROOT/deploy/systemd-vm/guest-package.sh" "${ONLY[@]}" || rc=$?
 OUT="$SYSTEMD_VM_RESULTS/out"
 [[ -f "$OUT/guest.log" ]] && grep -E '^(PASS|FAIL) |passed, ' "$OUT/guest.log" >&2
 say "figures:"

@@ -309,7 +309,7 @@ fn a_weakened_configuration_stops_the_tunnel_with_the_reason() {
         "robot.json5",
         "plain.json5",
         &secure.certs,
-        &[("quic/0.0.0.0:7447", "tcp/127.0.0.1:7447".to_string())],
+        &[("quic/[::]:7447", "tcp/127.0.0.1:7447".to_string())],
     );
     let mut refused = tunnel(&robot, "robot", &plain, "balanced", dir.join("plain.log"));
     let status = refused.wait(Duration::from_secs(10));

@@ -317,7 +317,14 @@ fn a_flood_reaches_the_daemon_at_the_budgets_rate_and_an_e_stop_still_gets_throu
         commands >= BUDGET as usize,
         "only {commands} reached the daemon"
     );
-    assert!(busy as u64 >= sent / 2, "{busy} of {sent} busy");
+    // Most of the flood is refused by the tunnel itself: over the budget (busy), or, on a loaded
+    // machine where requests wait in Zenoh's queue past the age limit, stale.
+    assert!(
+        counts.busy + counts.stale >= sent / 2,
+        "only {} busy and {} stale of {sent}",
+        counts.busy,
+        counts.stale
+    );
     // The e-stop has its own budget and its own client: the flood did not hold it up.
     let stop = stop.unwrap();
     assert_eq!(

@@ -57,7 +57,7 @@ fn unencrypted_endpoints_are_refused() {
         "ws/0.0.0.0:7447",
         "unixsock-stream/x",
     ] {
-        let text = edited(&text, "quic/0.0.0.0:7447", endpoint);
+        let text = edited(&text, "quic/[::]:7447", endpoint);
         assert_eq!(
             refused_key(&path, &text, Role::Robot),
             "listen/endpoints",
@@ -71,8 +71,8 @@ fn unencrypted_endpoints_are_refused() {
     let (path, text) = shipped("robot.json5");
     let text = edited(
         &text,
-        r#"listen: { endpoints: ["quic/0.0.0.0:7447"] }"#,
-        r#"listen: { endpoints: { peer: ["quic/0.0.0.0:7447", "tcp/0.0.0.0:7448"] } }"#,
+        r#"listen: { endpoints: ["quic/[::]:7447"] }"#,
+        r#"listen: { endpoints: { peer: ["quic/[::]:7447", "tcp/[::]:7448"] } }"#,
     );
     assert_eq!(refused_key(&path, &text, Role::Robot), "listen/endpoints");
 }
@@ -162,7 +162,7 @@ fn the_robot_keeps_its_own_access_control() {
 #[test]
 fn no_endpoint_at_all_is_refused() {
     let (path, text) = shipped("robot.json5");
-    let text = edited(&text, r#"["quic/0.0.0.0:7447"]"#, "[]");
+    let text = edited(&text, r#"["quic/[::]:7447"]"#, "[]");
     assert_eq!(refused_key(&path, &text, Role::Robot), "listen/endpoints");
 }
 
@@ -189,8 +189,8 @@ fn endpoint_settings_that_override_the_tls_section_are_refused() {
     for suffix in ["#enable_mtls=false", "#root_ca_certificate_file=/tmp/x.pem"] {
         let text = edited(
             &text,
-            "quic/0.0.0.0:7447",
-            &format!("quic/0.0.0.0:7447{suffix}"),
+            "quic/[::]:7447",
+            &format!("quic/[::]:7447{suffix}"),
         );
         assert_eq!(
             refused_key(&path, &text, Role::Robot),
@@ -422,7 +422,7 @@ fn commands_are_refused_over_tls() {
     let robots = [ipc_types::ServiceNames::new("r1").unwrap()];
     let driving = Access::drivers(&robots, &["viewer-alice".into()]).unwrap();
     let (path, text) = shipped("robot.json5");
-    let tls = edited(&text, "quic/0.0.0.0:7447", "tls/0.0.0.0:7447");
+    let tls = edited(&text, "quic/[::]:7447", "tls/[::]:7447");
     // Telemetry alone may still go over tls/; commands may not.
     assert!(policy::parse(&path, &tls, Role::Robot, &Access::nobody()).is_ok());
     match policy::parse(&path, &tls, Role::Robot, &driving) {

@@ -144,7 +144,7 @@ impl Secure {
             dir,
             "robot.json5",
             &certs,
-            &[("quic/0.0.0.0:7447", format!("quic/127.0.0.1:{port}"))],
+            &[("quic/[::]:7447", format!("quic/127.0.0.1:{port}"))],
         );
         let viewer = Self::write(
             dir,

@@ -84,7 +84,7 @@ pub fn robot_config(port: u16, access: &policy::Access) -> zenoh::Config {
     let (path, text) = shipped("robot.json5");
     let text = edited(
         &text,
-        "quic/0.0.0.0:7447",
+        "quic/[::]:7447",
         &format!("quic/127.0.0.1:{port}"),
     );
     policy::parse(&path, &text, policy::Role::Robot, access).unwrap()
