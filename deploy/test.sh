@@ -66,3 +66,6 @@ cargo test --workspace --release --locked
 
 echo "== vcan tests (SocketCAN; natively or in a throwaway VM)"
 bash deploy/vcan/run-tests.sh
+
+echo "== the package under a real systemd (systemd as PID 1 in a throwaway VM, vcan can0)"
+bash deploy/systemd-vm/package-test.sh

@@ -241,8 +241,12 @@ check "journal: journalctl -u balanced -o json holds the daemon's entries" t_jou
 
 # --- the watchdog -------------------------------------------------------------------------------
 t_watchdog() {
-    local pid0 pid1="" t0
+    local pid0 pid1="" t0 before
     pid0="$(main_pid)"
+    # Running (the drives in closed loop) unless emulation stalled the guest into a stale-sensor
+    # fault since the arm: then the drives were idle already, and the figure says so.
+    before="$(mode)"
+    echo "mode before SIGSTOP: $before"
     t0="$(now)"
     kill -STOP "$pid0"
     for ((i = 0; i < 200; i++)); do
@@ -258,7 +262,7 @@ t_watchdog() {
     local idle
     idle="$(first_state_after "$t0" 1)" || fail "the drives did not report IDLE after the stop"
     echo "heartbeats IDLE after SIGSTOP: $idle"
-    fig "SIGSTOP -> both drives IDLE on the wire (their own watchdog): $(sub "$t0" "$(echo "$idle" | awk '{ if ($2 > m) m = $2 } END { print m }')") s"
+    fig "SIGSTOP (daemon $before) -> both drives IDLE on the wire (their own watchdog): $(sub "$t0" "$(echo "$idle" | awk '{ if ($2 > m) m = $2 } END { print m }')") s"
     local m
     m="$(mode)"
     echo "restarted daemon's mode: $m"

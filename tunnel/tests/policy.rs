@@ -187,11 +187,7 @@ fn unreadable_and_malformed_files_name_the_file() {
 fn endpoint_settings_that_override_the_tls_section_are_refused() {
     let (path, text) = shipped("robot.json5");
     for suffix in ["#enable_mtls=false", "#root_ca_certificate_file=/tmp/x.pem"] {
-        let text = edited(
-            &text,
-            "quic/[::]:7447",
-            &format!("quic/[::]:7447{suffix}"),
-        );
+        let text = edited(&text, "quic/[::]:7447", &format!("quic/[::]:7447{suffix}"));
         assert_eq!(
             refused_key(&path, &text, Role::Robot),
             "listen/endpoints",

@@ -82,11 +82,7 @@ pub fn edited(text: &str, from: &str, to: &str) -> String {
 /// checks with the access control of `access`.
 pub fn robot_config(port: u16, access: &policy::Access) -> zenoh::Config {
     let (path, text) = shipped("robot.json5");
-    let text = edited(
-        &text,
-        "quic/[::]:7447",
-        &format!("quic/127.0.0.1:{port}"),
-    );
+    let text = edited(&text, "quic/[::]:7447", &format!("quic/127.0.0.1:{port}"));
     policy::parse(&path, &text, policy::Role::Robot, access).unwrap()
 }
 
