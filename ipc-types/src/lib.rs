@@ -2,6 +2,7 @@
 //!
 //! Every process must be built against the same iceoryx2 version (the workspace pins one).
 
+pub mod config_doc;
 pub mod histogram;
 pub mod instance;
 pub mod payloads;

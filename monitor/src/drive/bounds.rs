@@ -3,6 +3,7 @@
 
 use std::time::{Duration, Instant};
 
+use ipc_types::config_doc::ConfigDocument;
 use ipc_types::ServiceNames;
 
 use crate::config_tap::ConfigTap;
@@ -29,27 +30,13 @@ impl DaemonBounds {
     /// From the configuration document the daemon publishes (TOML: `sha256` and `[[files]]`
     /// with `path` and `text`, the main configuration first).
     pub fn from_document(document: &str) -> Result<Self, String> {
-        let doc: toml::Table = toml::from_str(document).map_err(|e| e.to_string())?;
-        let main = doc
-            .get("files")
-            .and_then(|f| f.as_array())
-            .and_then(|f| f.first())
-            .and_then(|f| f.get("text"))
-            .and_then(|t| t.as_str())
-            .ok_or("no [[files]] with a text")?;
-        let config: toml::Table = toml::from_str(main).map_err(|e| e.to_string())?;
-        let number = |section: &str, key: &str| {
-            let v = config.get(section)?.get(key)?;
-            v.as_float()
-                .or_else(|| v.as_integer().map(|i| i as f64))
-                .filter(|x| x.is_finite() && *x > 0.0)
-        };
+        let config = ConfigDocument::parse(document)?;
         Ok(Self {
-            max_speed: number("reference", "max_speed_m_s"),
-            max_yaw_rate: number("reference", "max_yaw_rate_rad_s"),
-            accel: number("commands", "accel_limit_m_s2"),
-            yaw_accel: number("commands", "yaw_accel_limit_rad_s2"),
-            lease_ms: number("commands", "velocity_lease_ms"),
+            max_speed: config.number("reference", "max_speed_m_s"),
+            max_yaw_rate: config.number("reference", "max_yaw_rate_rad_s"),
+            accel: config.number("commands", "accel_limit_m_s2"),
+            yaw_accel: config.number("commands", "yaw_accel_limit_rad_s2"),
+            lease_ms: config.number("commands", "velocity_lease_ms"),
         })
     }
 
