@@ -657,7 +657,15 @@ def cmd_publish(args) -> int:
     rostype = "geometry_msgs/msg/TwistStamped" if args.stamped else "geometry_msgs/msg/Twist"
     dp = make_participant(args)
     dds_topic = ros_topic_to_dds(args.topic)
-    topic = Topic(dp, dds_topic, types.cls(rostype))
+    if args.malformed:
+        # The type name of the real one, a layout of one byte: what a peer built against another
+        # definition sends. The receiver's CDR decoder must refuse it.
+        from cyclonedds.idl import make_idl_struct
+        from cyclonedds.idl import types as idl_types
+        cls = make_idl_struct("Malformed", ros_type_to_dds(rostype), {"b": idl_types.uint8})
+        topic = Topic(dp, dds_topic, cls)
+    else:
+        topic = Topic(dp, dds_topic, types.cls(rostype))
     writer = DataWriter(dp, topic, qos=writer_qos())
     matched_at_start = None
     if args.wait_match > 0:
@@ -672,6 +680,7 @@ def cmd_publish(args) -> int:
     sent, max_matched = 0, 0
     offset_ns = int(round(args.stamp_offset_s * 1e9))
     first_real = last_real = None
+    sends = []
     while True:
         due = start + sent * period
         now = time.monotonic()
@@ -679,15 +688,20 @@ def cmd_publish(args) -> int:
             break
         if due > now:
             time.sleep(due - now)
-        twist = twist_plain(args.v, args.w, args.nan)
+        v = args.v + sent * args.v_step
+        twist = twist_plain(v, args.w, args.nan)
         real = time.time_ns()
-        if args.stamped:
+        if args.malformed:
+            msg = cls(b=7)
+        elif args.stamped:
             msg = types.make(rostype, {"header": {"stamp": stamp_plain(real + offset_ns),
                                                   "frame_id": args.frame},
                                        "twist": twist})
         else:
             msg = types.make(rostype, twist)
         writer.write(msg)
+        if args.v_step:
+            sends.append([real, v])
         first_real = first_real or real
         last_real = real
         sent += 1
@@ -700,7 +714,10 @@ def cmd_publish(args) -> int:
               "frame": args.frame if args.stamped else None,
               "first_send_realtime_ns": first_real, "last_send_realtime_ns": last_real,
               "matched_subscribers_at_start": matched_at_start,
-              "matched_subscribers_max": max_matched}
+              "matched_subscribers_max": max_matched,
+              "malformed": args.malformed}
+    if args.v_step:
+        report["sends"] = sends
     print(json.dumps(report, allow_nan=False))
     return 0
 
@@ -1112,6 +1129,11 @@ def main(argv=None) -> int:
     s.add_argument("--stamp-offset-s", type=float, default=0.0,
                    help="header.stamp = now (CLOCK_REALTIME) + this (stamped)")
     s.add_argument("--nan", action="store_true", help="send NaN as linear.x")
+    s.add_argument("--v-step", type=float, default=0.0, metavar="DV",
+                   help="message k has linear.x = V + k*DV (each one told apart); the report "
+                        "lists every send as [CLOCK_REALTIME ns, linear.x] under 'sends'")
+    s.add_argument("--malformed", action="store_true",
+                   help="send one byte under the type's DDS name: a payload that does not decode")
     s.add_argument("--wait-match", type=float, default=0.0, metavar="S",
                    help="first wait up to S seconds for a matching subscriber (default 0)")
     s.set_defaults(fn=cmd_publish)

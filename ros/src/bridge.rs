@@ -71,7 +71,11 @@ impl Schedule {
             return false;
         }
         let following = self.next + self.period;
-        self.next = if following > now { following } else { now + self.period };
+        self.next = if following > now {
+            following
+        } else {
+            now + self.period
+        };
         true
     }
 }
@@ -225,7 +229,13 @@ impl Bridge {
     }
 
     /// Publishes what is due at `now`.
-    pub fn publish(&mut self, out: &mut impl Outputs, now: Instant, stamper: &Stamper, notes: &mut Vec<Note>) {
+    pub fn publish(
+        &mut self,
+        out: &mut impl Outputs,
+        now: Instant,
+        stamper: &Stamper,
+        notes: &mut Vec<Note>,
+    ) {
         let fresh = |t: Instant| now.saturating_duration_since(t) <= FRESH;
         let state = self.state.filter(|(_, t)| fresh(*t)).map(|(s, _)| s);
         let mut failed = |topic: &'static str, r: Result<(), String>, count: &mut u64| match r {
@@ -236,21 +246,41 @@ impl Bridge {
         if let Some(st) = &state {
             let stamp = stamper.stamp(st.t_ns);
             if self.odom.due(now) {
-                failed("odom", out.odometry(convert::odometry(st, &self.config, stamp)), &mut c.odom);
+                failed(
+                    "odom",
+                    out.odometry(convert::odometry(st, &self.config, stamp)),
+                    &mut c.odom,
+                );
                 if self.config.rates.publish_tf {
-                    failed("tf", out.transform(convert::transform(st, &self.config, stamp)), &mut c.tf);
+                    failed(
+                        "tf",
+                        out.transform(convert::transform(st, &self.config, stamp)),
+                        &mut c.tf,
+                    );
                 }
             }
             if self.imu.due(now) {
-                failed("imu", out.imu(convert::imu(st, &self.config, stamp)), &mut c.imu);
+                failed(
+                    "imu",
+                    out.imu(convert::imu(st, &self.config, stamp)),
+                    &mut c.imu,
+                );
             }
             if self.geometry.is_some() && self.joints.due(now) {
-                failed("joint_states", out.joint_state(self.wheels.joint_state(&self.config, stamp)), &mut c.joint_states);
+                failed(
+                    "joint_states",
+                    out.joint_state(self.wheels.joint_state(&self.config, stamp)),
+                    &mut c.joint_states,
+                );
             }
         }
         if let Some((h, _)) = self.health.filter(|(_, t)| fresh(*t)) {
             if self.battery.due(now) {
-                failed("battery_state", out.battery(convert::battery(&h, stamper.stamp(h.t_ns))), &mut c.battery);
+                failed(
+                    "battery_state",
+                    out.battery(convert::battery(&h, stamper.stamp(h.t_ns))),
+                    &mut c.battery,
+                );
             }
         }
         if self.diagnostics.due(now) {
@@ -263,14 +293,28 @@ impl Bridge {
                 last_fault: self.last_fault.as_ref(),
             };
             let stamp = stamper.stamp(stamper.mono_now_ns);
-            failed("diagnostics", out.diagnostics(convert::diagnostics(&latest, &self.config.bridge.node_name, stamp)), &mut c.diagnostics);
+            failed(
+                "diagnostics",
+                out.diagnostics(convert::diagnostics(
+                    &latest,
+                    &self.config.bridge.node_name,
+                    stamp,
+                )),
+                &mut c.diagnostics,
+            );
         }
     }
 
     /// When something is next due, for the caller's sleep (at most `max` away).
     pub fn next_deadline(&self, now: Instant, max: Duration) -> Instant {
         let mut next = now + max;
-        for s in [&self.odom, &self.imu, &self.joints, &self.battery, &self.diagnostics] {
+        for s in [
+            &self.odom,
+            &self.imu,
+            &self.joints,
+            &self.battery,
+            &self.diagnostics,
+        ] {
             next = next.min(s.next.max(now));
         }
         if let Some(g) = self.gate.next_deadline() {

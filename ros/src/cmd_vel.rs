@@ -1,7 +1,8 @@
 //! `/cmd_vel` → the daemon's velocity command: a pure state machine on injected time, like the
 //! daemon's safety machine. Each message is checked (finite, within the daemon's bounds, a fresh
-//! stamp); the newest valid one is forwarded at a fixed rate while messages keep coming, so a
-//! flood reaches the daemon at `forward_hz` and no faster; when they stop, one zero follows
+//! stamp); the newest valid one is forwarded at once (new ones at most once a period), and
+//! renewed once a period while it holds, so a flood reaches the daemon at `forward_hz` and no
+//! faster; when they stop, one zero follows
 //! after the timeout, and the daemon's lease stops the robot should the bridge itself stop.
 
 use std::time::{Duration, Instant};
@@ -87,6 +88,10 @@ pub struct Gate {
     /// The newest valid (v, ω) and when it was received.
     latest: Option<(f64, f64, Instant)>,
     next_forward: Option<Instant>,
+    /// When a message not sent before last went out (renewals are not counted).
+    last_new: Option<Instant>,
+    /// `latest` has not gone out yet.
+    unsent: bool,
     counts: GateCounts,
 }
 
@@ -100,6 +105,8 @@ impl Gate {
             bounds,
             latest: None,
             next_forward: None,
+            last_new: None,
+            unsent: false,
             counts: GateCounts::default(),
         }
     }
@@ -159,11 +166,14 @@ impl Gate {
             }
         }
         self.counts.accepted += 1;
-        if self.latest.is_none() {
-            // Motion after a pause starts now, not at the next tick of an old schedule.
-            self.next_forward = Some(now);
-        }
+        // A new message goes out now, unless a new one went out less than a period ago: then
+        // at that period's end (the newest by then). Renewals of a held one do not delay it.
+        self.next_forward = Some(match self.last_new {
+            Some(t) if t + self.period > now => t + self.period,
+            _ => now,
+        });
         self.latest = Some((v, omega, now));
+        self.unsent = true;
         Ok(())
     }
 
@@ -176,17 +186,14 @@ impl Gate {
             self.counts.timeouts += 1;
             return Some(Forward::TimedOut);
         }
-        let next = self.next_forward.unwrap_or(now);
-        if now < next {
+        if now < self.next_forward.unwrap_or(now) {
             return None;
         }
         // The schedule does not catch up after a stall: one command, then a period.
-        let following = next + self.period;
-        self.next_forward = Some(if following > now {
-            following
-        } else {
-            now + self.period
-        });
+        if std::mem::take(&mut self.unsent) {
+            self.last_new = Some(now);
+        }
+        self.next_forward = Some(now + self.period);
         self.counts.forwarded += 1;
         Some(Forward::Velocity { v, omega })
     }

@@ -251,30 +251,53 @@ impl BridgeConfig {
             if v.is_finite() && (lo..=hi).contains(&v) {
                 Ok(())
             } else {
-                Err(invalid(key, v.to_string(), &format!("must be within {lo}..={hi}")))
+                Err(invalid(
+                    key,
+                    v.to_string(),
+                    &format!("must be within {lo}..={hi}"),
+                ))
             }
         };
         let b = &self.bridge;
         if b.domain_id > 232 {
-            return Err(invalid("bridge.domain_id", b.domain_id.to_string(), "must be within 0..=232"));
+            return Err(invalid(
+                "bridge.domain_id",
+                b.domain_id.to_string(),
+                "must be within 0..=232",
+            ));
         }
         let ns_ok = b.namespace == "/"
-            || (b.namespace.starts_with('/')
-                && b.namespace[1..].split('/').all(is_token));
+            || (b.namespace.starts_with('/') && b.namespace[1..].split('/').all(is_token));
         if !ns_ok {
-            return Err(invalid("bridge.namespace", format!("{:?}", b.namespace), "must be / or /name[/name...] (letters, digits, _)"));
+            return Err(invalid(
+                "bridge.namespace",
+                format!("{:?}", b.namespace),
+                "must be / or /name[/name...] (letters, digits, _)",
+            ));
         }
         if !is_token(&b.node_name) {
-            return Err(invalid("bridge.node_name", format!("{:?}", b.node_name), "must be a ROS name: a letter, then letters, digits, _"));
+            return Err(invalid(
+                "bridge.node_name",
+                format!("{:?}", b.node_name),
+                "must be a ROS name: a letter, then letters, digits, _",
+            ));
         }
         ipc_types::ServiceNames::new(&b.prefix)
             .map_err(|e| invalid("bridge.prefix", format!("{:?}", b.prefix), &e.to_string()))?;
         match (b.middleware, &b.zenoh_config) {
             (Middleware::Zenoh, None) => {
-                return Err(invalid("bridge.zenoh_config", "(absent)".into(), "middleware = \"zenoh\" needs the Zenoh configuration to open"));
+                return Err(invalid(
+                    "bridge.zenoh_config",
+                    "(absent)".into(),
+                    "middleware = \"zenoh\" needs the Zenoh configuration to open",
+                ));
             }
             (Middleware::Dds, Some(p)) => {
-                return Err(invalid("bridge.zenoh_config", p.display().to_string(), "only with middleware = \"zenoh\""));
+                return Err(invalid(
+                    "bridge.zenoh_config",
+                    p.display().to_string(),
+                    "only with middleware = \"zenoh\"",
+                ));
             }
             _ => {}
         }
@@ -283,12 +306,21 @@ impl BridgeConfig {
             ("frames.base", &self.frames.base),
             ("frames.imu", &self.frames.imu),
         ] {
-            if frame.is_empty() || frame.starts_with('/') || frame.chars().any(char::is_whitespace) {
-                return Err(invalid(key, format!("{frame:?}"), "must be a tf2 frame id: not empty, no leading /, no spaces"));
+            if frame.is_empty() || frame.starts_with('/') || frame.chars().any(char::is_whitespace)
+            {
+                return Err(invalid(
+                    key,
+                    format!("{frame:?}"),
+                    "must be a tf2 frame id: not empty, no leading /, no spaces",
+                ));
             }
         }
         if self.frames.odom == self.frames.base {
-            return Err(invalid("frames.base", format!("{:?}", self.frames.base), "must differ from frames.odom"));
+            return Err(invalid(
+                "frames.base",
+                format!("{:?}", self.frames.base),
+                "must differ from frames.odom",
+            ));
         }
         let r = &self.rates;
         range("rates.odom_hz", r.odom_hz, 1.0, 200.0)?;
@@ -308,21 +340,41 @@ impl BridgeConfig {
             // Zero would tell an EKF the value is exact (robot_localization refuses all-zero).
             range(key, v, 1e-12, 1e12)?;
         }
-        if !is_token(&self.joints.left) || !is_token(&self.joints.right) || self.joints.left == self.joints.right {
-            return Err(invalid("joints", format!("{:?}, {:?}", self.joints.left, self.joints.right), "must be two different ROS names"));
+        if !is_token(&self.joints.left)
+            || !is_token(&self.joints.right)
+            || self.joints.left == self.joints.right
+        {
+            return Err(invalid(
+                "joints",
+                format!("{:?}, {:?}", self.joints.left, self.joints.right),
+                "must be two different ROS names",
+            ));
         }
         let v = &self.cmd_vel;
         if !v.topic.split('/').all(is_token) {
-            return Err(invalid("cmd_vel.topic", format!("{:?}", v.topic), "must be a relative ROS topic name (letters, digits, _, /)"));
+            return Err(invalid(
+                "cmd_vel.topic",
+                format!("{:?}", v.topic),
+                "must be a relative ROS topic name (letters, digits, _, /)",
+            ));
         }
         range("cmd_vel.forward_hz", v.forward_hz, 5.0, 200.0)?;
         // Above the daemon's shortest lease (100 ms) the lease, not the bridge, would stop it.
         range("cmd_vel.timeout_ms", v.timeout_ms, 20.0, 1000.0)?;
         if v.timeout_ms * 1e-3 < 2.0 / v.forward_hz {
-            return Err(invalid("cmd_vel.timeout_ms", v.timeout_ms.to_string(), "must cover at least two forward periods (2 / cmd_vel.forward_hz)"));
+            return Err(invalid(
+                "cmd_vel.timeout_ms",
+                v.timeout_ms.to_string(),
+                "must cover at least two forward periods (2 / cmd_vel.forward_hz)",
+            ));
         }
         range("cmd_vel.max_stamp_age_ms", v.max_stamp_age_ms, 1.0, 2000.0)?;
-        range("cmd_vel.max_stamp_future_ms", v.max_stamp_future_ms, 0.0, 1000.0)?;
+        range(
+            "cmd_vel.max_stamp_future_ms",
+            v.max_stamp_future_ms,
+            0.0,
+            1000.0,
+        )?;
         Ok(())
     }
 }

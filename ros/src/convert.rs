@@ -293,14 +293,20 @@ pub fn diagnostics(latest: &Latest, node: &str, stamp: Time) -> DiagnosticArray 
                 kv("v_m_s", format!("{:.3}", st.v)),
                 kv("omega_rad_s", format!("{:.3}", st.omega)),
                 kv("pitch_rad", format!("{:.4}", st.theta)),
-                kv("lease_age_ms", if st.lease_age_us == ipc_types::NO_VELOCITY_COMMAND {
-                    "none".to_string()
-                } else {
-                    format!("{:.0}", st.lease_age_us as f64 * 1e-3)
-                }),
+                kv(
+                    "lease_age_ms",
+                    if st.lease_age_us == ipc_types::NO_VELOCITY_COMMAND {
+                        "none".to_string()
+                    } else {
+                        format!("{:.0}", st.lease_age_us as f64 * 1e-3)
+                    },
+                ),
             ];
             if let Some(f) = latest.last_fault {
-                values.push(kv("last_fault", format!("{}: {}", cause_name(f.cause), f.detail.as_str())));
+                values.push(kv(
+                    "last_fault",
+                    format!("{}: {}", cause_name(f.cause), f.detail.as_str()),
+                ));
             }
             DiagnosticStatus {
                 level: match mode {
@@ -322,7 +328,9 @@ pub fn diagnostics(latest: &Latest, node: &str, stamp: Time) -> DiagnosticArray 
     status.push(match latest.health {
         Some(h) => {
             let overall = HealthLevel::try_from(h.level).ok();
-            let level_name = |c: u8| HealthLevel::try_from(c).map_or_else(|e| e.to_string(), |l| l.name().to_string());
+            let level_name = |c: u8| {
+                HealthLevel::try_from(c).map_or_else(|e| e.to_string(), |l| l.name().to_string())
+            };
             DiagnosticStatus {
                 level: match overall {
                     Some(HealthLevel::Ok) => level::OK,
@@ -347,7 +355,11 @@ pub fn diagnostics(latest: &Latest, node: &str, stamp: Time) -> DiagnosticArray 
     });
     status.push(match latest.loop_stats {
         Some(ls) => DiagnosticStatus {
-            level: if ls.overruns > 0 || ls.decode_errors > 0 { level::WARN } else { level::OK },
+            level: if ls.overruns > 0 || ls.decode_errors > 0 {
+                level::WARN
+            } else {
+                level::OK
+            },
             name: name("control loop"),
             message: format!("{} cycles, {} overruns", ls.cycles, ls.overruns),
             hardware_id: node.to_string(),

@@ -169,8 +169,14 @@ impl Daemon {
                             max_speed: doc.number("reference", "max_speed_m_s"),
                             max_yaw_rate: doc.number("reference", "max_yaw_rate_rad_s"),
                         },
-                        geometry: match (doc.robot_number("robot", "r"), doc.robot_number("robot", "d_bar")) {
-                            (Some(wheel_radius), Some(track)) => Some(Geometry { wheel_radius, track }),
+                        geometry: match (
+                            doc.robot_number("robot", "r"),
+                            doc.robot_number("robot", "d_bar"),
+                        ) {
+                            (Some(wheel_radius), Some(track)) => Some(Geometry {
+                                wheel_radius,
+                                track,
+                            }),
                             _ => None,
                         },
                     });
@@ -178,36 +184,44 @@ impl Daemon {
                 ports.config = None;
             }
         }
-        self.pending.retain(|(pending, sent)| match pending.receive() {
-            Ok(Some(r)) => {
-                let r = r.payload();
-                out.answers.push(if r.accepted == 1 {
-                    Answer::Accepted
-                } else {
-                    Answer::Refused {
-                        mode: Mode::try_from(r.mode).map_or_else(|e| e.to_string(), |m| m.name().into()),
-                        reason: r.reason.as_str().to_string(),
-                    }
-                });
-                false
-            }
-            Ok(None) if now.saturating_duration_since(*sent) < ANSWER_TIMEOUT => true,
-            Ok(None) => {
-                out.answers.push(Answer::Unanswered(format!(
-                    "no answer within {} ms",
-                    ANSWER_TIMEOUT.as_millis()
-                )));
-                false
-            }
-            Err(e) => {
-                out.answers.push(Answer::Unanswered(format!("{e:?}")));
-                false
-            }
-        });
-        if self.last_state.is_some_and(|t| now.saturating_duration_since(t) > GONE_AFTER) {
+        self.pending
+            .retain(|(pending, sent)| match pending.receive() {
+                Ok(Some(r)) => {
+                    let r = r.payload();
+                    out.answers.push(if r.accepted == 1 {
+                        Answer::Accepted
+                    } else {
+                        Answer::Refused {
+                            mode: Mode::try_from(r.mode)
+                                .map_or_else(|e| e.to_string(), |m| m.name().into()),
+                            reason: r.reason.as_str().to_string(),
+                        }
+                    });
+                    false
+                }
+                Ok(None) if now.saturating_duration_since(*sent) < ANSWER_TIMEOUT => true,
+                Ok(None) => {
+                    out.answers.push(Answer::Unanswered(format!(
+                        "no answer within {} ms",
+                        ANSWER_TIMEOUT.as_millis()
+                    )));
+                    false
+                }
+                Err(e) => {
+                    out.answers.push(Answer::Unanswered(format!("{e:?}")));
+                    false
+                }
+            });
+        if self
+            .last_state
+            .is_some_and(|t| now.saturating_duration_since(t) > GONE_AFTER)
+        {
             self.ports = None;
             self.pending.clear();
-            self.last_error = Some(format!("no state from the daemon for {} s", GONE_AFTER.as_secs()));
+            self.last_error = Some(format!(
+                "no state from the daemon for {} s",
+                GONE_AFTER.as_secs()
+            ));
         }
         out
     }
@@ -219,7 +233,8 @@ impl Daemon {
             return Err("the daemon is not running".into());
         };
         if ports.command.is_none() {
-            ports.command = Some(open_command_client(&self.node, &self.names).map_err(|e| e.to_string())?);
+            ports.command =
+                Some(open_command_client(&self.node, &self.names).map_err(|e| e.to_string())?);
         }
         let (_, client) = ports.command.as_ref().expect("opened above");
         let request = CommandRequest {

@@ -74,10 +74,12 @@ fn topic_error(topic: &str, e: impl std::fmt::Debug) -> DdsError {
 impl DdsSide {
     pub fn open(config: &BridgeConfig) -> Result<Self, DdsError> {
         let b = &config.bridge;
-        let context = Context::with_options(ContextOptions::new().domain_id(b.domain_id))
-            .map_err(|e| DdsError::Participant {
-                domain: b.domain_id,
-                detail: format!("{e:?}"),
+        let context =
+            Context::with_options(ContextOptions::new().domain_id(b.domain_id)).map_err(|e| {
+                DdsError::Participant {
+                    domain: b.domain_id,
+                    detail: format!("{e:?}"),
+                }
             })?;
         let mut node = context
             .new_node(
@@ -93,7 +95,11 @@ impl DdsSide {
             })?;
         let odom = publisher::<Odometry>(&mut node, "odom")?;
         let tf = if config.rates.publish_tf {
-            Some(publisher_qos::<TfMessage>(&mut node, "tf", PUBLISHED.history(History::KeepLast { depth: 100 }))?)
+            Some(publisher_qos::<TfMessage>(
+                &mut node,
+                "tf",
+                PUBLISHED.history(History::KeepLast { depth: 100 }),
+            )?)
         } else {
             None
         };
@@ -135,7 +141,9 @@ impl DdsSide {
         let Some(sub) = &self.cmd_vel else { return };
         for _ in 0..max {
             let item = match sub {
-                CmdVelSubscription::Plain(s) => s.take().map(|m| m.map(|(t, _)| Incoming::Twist(t, None))),
+                CmdVelSubscription::Plain(s) => {
+                    s.take().map(|m| m.map(|(t, _)| Incoming::Twist(t, None)))
+                }
                 CmdVelSubscription::Stamped(s) => s
                     .take()
                     .map(|m| m.map(|(t, _)| Incoming::Twist(t.twist, Some(t.header.stamp)))),
@@ -190,12 +198,20 @@ fn publisher_qos<T: RosType + Serialize>(
     qos: QosProfile,
 ) -> Result<Publisher<T>, DdsError> {
     let t = node
-        .create_topic(&ros_name(&node.namespace().to_string(), topic)?, type_name::<T>(), &qos)
+        .create_topic(
+            &ros_name(&node.namespace().to_string(), topic)?,
+            type_name::<T>(),
+            &qos,
+        )
         .map_err(|e| topic_error(topic, e))?;
-    node.create_publisher::<T>(&t, None).map_err(|e| topic_error(topic, e))
+    node.create_publisher::<T>(&t, None)
+        .map_err(|e| topic_error(topic, e))
 }
 
-fn publisher<T: RosType + Serialize>(node: &mut Node, topic: &str) -> Result<Publisher<T>, DdsError> {
+fn publisher<T: RosType + Serialize>(
+    node: &mut Node,
+    topic: &str,
+) -> Result<Publisher<T>, DdsError> {
     publisher_qos::<T>(node, topic, PUBLISHED)
 }
 
@@ -204,7 +220,12 @@ fn subscription<T: RosType + DeserializeOwned + 'static>(
     topic: &str,
 ) -> Result<Subscription<T>, DdsError> {
     let t = node
-        .create_topic(&ros_name(&node.namespace().to_string(), topic)?, type_name::<T>(), &CMD_VEL)
+        .create_topic(
+            &ros_name(&node.namespace().to_string(), topic)?,
+            type_name::<T>(),
+            &CMD_VEL,
+        )
         .map_err(|e| topic_error(topic, e))?;
-    node.create_subscription::<T>(&t, None).map_err(|e| topic_error(topic, e))
+    node.create_subscription::<T>(&t, None)
+        .map_err(|e| topic_error(topic, e))
 }

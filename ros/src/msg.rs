@@ -35,8 +35,14 @@ impl Time {
         let nanosec = ns.rem_euclid(1_000_000_000) as u32;
         match i32::try_from(sec) {
             Ok(sec) => Self { sec, nanosec },
-            Err(_) if sec < 0 => Self { sec: i32::MIN, nanosec: 0 },
-            Err(_) => Self { sec: i32::MAX, nanosec: 999_999_999 },
+            Err(_) if sec < 0 => Self {
+                sec: i32::MIN,
+                nanosec: 0,
+            },
+            Err(_) => Self {
+                sec: i32::MAX,
+                nanosec: 999_999_999,
+            },
         }
     }
 

@@ -23,7 +23,11 @@ use ros_bridge::msg::Time;
 const CONFIG: &str = "/etc/balanced/ros.toml";
 
 #[derive(Parser, Debug)]
-#[command(name = "balanced-ros", version, about = "The robot in ROS 2: its telemetry as topics, /cmd_vel as its velocity command")]
+#[command(
+    name = "balanced-ros",
+    version,
+    about = "The robot in ROS 2: its telemetry as topics, /cmd_vel as its velocity command"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -51,7 +55,10 @@ struct Refused(anyhow::Error);
 fn main() -> ExitCode {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn"));
-    tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).init();
+    tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .init();
     match real_main() {
         Ok(()) => ExitCode::SUCCESS,
         Err(Ok(Refused(e))) => {
@@ -105,7 +112,9 @@ fn describe(config: &BridgeConfig) -> String {
 }
 
 fn real_now() -> Time {
-    let ns = SystemTime::now().duration_since(UNIX_EPOCH).map_or(0, |d| d.as_nanos() as i128);
+    let ns = SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as i128);
     Time::from_ns(ns)
 }
 
@@ -149,7 +158,14 @@ fn run(config: BridgeConfig, names: ServiceNames) -> Result<()> {
         let polled = daemon.poll(now);
         if daemon.attached() != attached {
             attached = daemon.attached();
-            eprintln!("balanced-ros: {}", if attached { "attached to the daemon" } else { "the daemon is gone: waiting for it" });
+            eprintln!(
+                "balanced-ros: {}",
+                if attached {
+                    "attached to the daemon"
+                } else {
+                    "the daemon is gone: waiting for it"
+                }
+            );
         }
         if daemon.last_error != last_error {
             if let Some(e) = &daemon.last_error {
@@ -160,7 +176,10 @@ fn run(config: BridgeConfig, names: ServiceNames) -> Result<()> {
         bridge.take(polled, now, &mut notes);
         if !geometry_logged {
             if let Some(g) = bridge.geometry() {
-                eprintln!("balanced-ros: wheels from the daemon's configuration: r = {} m, track = {} m", g.wheel_radius, g.track);
+                eprintln!(
+                    "balanced-ros: wheels from the daemon's configuration: r = {} m, track = {} m",
+                    g.wheel_radius, g.track
+                );
                 geometry_logged = true;
             }
         }
