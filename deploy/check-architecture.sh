@@ -40,6 +40,11 @@ for crate in control settings sim os ipc-types records figures drivers daemon pl
     forbid "$crate" zenoh iceoryx2-link iceoryx2-link-tunnel iceoryx2-integrations-zenoh-link-carrier
 done
 forbid tunnel control settings drivers daemon sim plant-sim
+# ROS 2 is the bridge's alone: a client of the daemon's services, never the loop or the drives.
+forbid ros-bridge control settings drivers daemon sim plant-sim monitor
+for crate in control settings sim os ipc-types records figures drivers daemon plant-sim monitor replay identify demo bench tunnel; do
+    forbid "$crate" ros2-client rustdds
+done
 
 python3 deploy/check-workspace.py || fail=1
 

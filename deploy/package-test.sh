@@ -36,7 +36,7 @@ start=$(date +%s)
 deb=$(deploy/package.sh --no-build | tail -n 1)
 echo "== $deb ($(du -k "$deb" | cut -f1) KiB, built in $(($(date +%s) - start)) s)"
 
-programs=(balanced balanced-monitor balanced-log balanced-replay balanced-identify balanced-tunnel balanced-sim)
+programs=(balanced balanced-monitor balanced-log balanced-replay balanced-identify balanced-tunnel balanced-sim balanced-ros)
 listing=$(dpkg-deb -c "$deb")
 files=$(awk '{print $6}' <<<"$listing" | sed 's#^\./#/#')
 expect=()
@@ -45,6 +45,7 @@ for p in "${programs[@]}"; do
         "/usr/share/zsh/vendor-completions/_$p" "/usr/share/fish/vendor_completions.d/$p.fish")
 done
 expect+=(/usr/lib/systemd/system/balanced.service /usr/lib/systemd/system/balanced-tunnel.service
+    /usr/lib/systemd/system/balanced-ros.service /usr/share/doc/balanced/ros2.md
     /usr/lib/sysusers.d/balanced.conf /usr/lib/tmpfiles.d/balanced.conf
     /usr/lib/udev/rules.d/60-balanced-cpu-dma-latency.rules /usr/lib/udev/rules.d/61-balanced-gamepad.rules
     /usr/share/man/man1/balanced-monitor-command.1.gz
@@ -53,6 +54,7 @@ expect+=(/usr/lib/systemd/system/balanced.service /usr/lib/systemd/system/balanc
 conffiles_expected="/etc/balanced/balanced.toml
 /etc/balanced/iceoryx2.toml
 /etc/balanced/robot.toml
+/etc/balanced/ros.toml
 /etc/balanced/tunnel/robot.json5
 /etc/sudoers.d/balanced-operators"
 check_files() { local f; for f in "${expect[@]}"; do has "$f" "$files" || return 1; done; }
@@ -70,7 +72,7 @@ never_start() {
 }
 check "no maintainer script enables, starts or restarts a service" never_start
 check "prerm stops the services (on remove)" \
-    grep -qE '^ +deb-systemd-invoke stop balanced-tunnel.service balanced.service' "$scratch/control/prerm"
+    grep -qE '^ +deb-systemd-invoke stop balanced-ros.service balanced-tunnel.service balanced.service' "$scratch/control/prerm"
 
 check "lintian finds no error" lintian --fail-on error "$deb"
 
@@ -78,12 +80,12 @@ dpkg-deb -x "$deb" "$scratch/root"
 verify_units() {
     local dir="$scratch/units" unit out
     mkdir -p "$dir"
-    for unit in balanced.service balanced-tunnel.service; do
+    for unit in balanced.service balanced-tunnel.service balanced-ros.service; do
         # verify insists that ExecStart's program exists: the packaged one, at its extracted path.
         sed "s#/usr/bin/#$scratch/root/usr/bin/#g" "$scratch/root/usr/lib/systemd/system/$unit" >"$dir/$unit"
     done
     out=$(systemd-analyze verify "$dir"/*.service 2>&1) || { echo "$out"; return 1; }
-    if grep -E "balanced(-tunnel)?\.service|$dir" <<<"$out"; then return 1; fi
+    if grep -E "balanced(-tunnel|-ros)?\.service|$dir" <<<"$out"; then return 1; fi
 }
 check "systemd-analyze verify accepts the packaged units" verify_units
 check "the packaged units start /usr/bin's programs" \

@@ -12,7 +12,7 @@ cd "$(dirname "$0")/.."
 CARGO_DEB_VERSION=3.6.2
 # The packages whose binaries the package ships (daemon/Cargo.toml, assets).
 PACKAGES=(daemon monitor replay identify tunnel plant-sim)
-PROGRAMS=(balanced balanced-monitor balanced-log balanced-replay balanced-identify balanced-tunnel balanced-sim)
+PROGRAMS=(balanced balanced-monitor balanced-log balanced-replay balanced-identify balanced-tunnel balanced-sim balanced-ros)
 
 build=1 deb=1
 for arg in "$@"; do

@@ -45,6 +45,16 @@ if ! command -v openssl >/dev/null 2>&1; then
     apt-get install -y -q --no-install-recommends openssl >/dev/null
 fi
 
+# The ROS 2 tests: a private network namespace (unshare, nsenter: util-linux; ip: iproute2) and
+# the third-party DDS peer (Cyclone DDS and rosbags from PyPI).
+if ! command -v nsenter >/dev/null 2>&1 || ! command -v unshare >/dev/null 2>&1 || ! command -v ip >/dev/null 2>&1; then
+    echo "== installing util-linux and iproute2 (for the ROS 2 tests)"
+    export DEBIAN_FRONTEND=noninteractive
+    apt-get update -q >/dev/null
+    apt-get install -y -q --no-install-recommends util-linux iproute2 >/dev/null
+fi
+bash deploy/ros/install-peers.sh
+
 echo "== cargo fmt --check"
 cargo fmt --all -- --check
 

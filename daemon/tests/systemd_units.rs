@@ -74,6 +74,7 @@ fn verify_unit(name: &str, unit_text: &str, tag: &str) -> (bool, Vec<String>) {
     let unit = dir.join(name);
     let text = unit_text
         .replace("/usr/bin/balanced-tunnel", env!("CARGO_BIN_EXE_balanced"))
+        .replace("/usr/bin/balanced-ros", env!("CARGO_BIN_EXE_balanced"))
         .replace("/usr/bin/balanced", env!("CARGO_BIN_EXE_balanced"));
     assert_ne!(
         text, unit_text,
@@ -472,6 +473,32 @@ fn operators_get_exactly_the_monitor_and_the_logger_as_the_service_user() {
             .any(|l| l.split_whitespace().take(2).eq(["g", "balanced-operators"])),
         "sysusers creates no balanced-operators group"
     );
+}
+
+#[test]
+fn the_ros_unit_verifies_runs_as_the_daemons_user_and_is_not_restarted_on_a_refused_config() {
+    let text = read("deploy/systemd/balanced-ros.service");
+    let (ok, warnings) = verify_unit("balanced-ros.service", &text, "ros");
+    assert!(
+        ok && warnings.is_empty(),
+        "systemd-analyze verify: {warnings:#?}"
+    );
+    let e = entries(&text);
+    let s = "Service";
+    assert_eq!(
+        one(&e, s, "ExecStart"),
+        "/usr/bin/balanced-ros run --config /etc/balanced/ros.toml"
+    );
+    assert!(
+        one(&e, s, "ExecStartPre").contains("balanced-ros check --config /etc/balanced/ros.toml")
+    );
+    let daemon = entries(&unit_text());
+    assert_eq!(one(&e, s, "User"), one(&daemon, s, "User"));
+    assert_eq!(one(&e, s, "CPUAffinity"), one(&daemon, s, "CPUAffinity"));
+    assert_eq!(one(&e, s, "CapabilityBoundingSet"), "");
+    assert_eq!(one(&e, s, "RestrictRealtime"), "yes");
+    assert_eq!(one(&e, s, "RestartPreventExitStatus"), "2");
+    assert_eq!(one(&e, s, "RemoveIPC"), "no");
 }
 
 #[test]

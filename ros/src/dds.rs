@@ -199,7 +199,7 @@ fn publisher_qos<T: RosType + Serialize>(
 ) -> Result<Publisher<T>, DdsError> {
     let t = node
         .create_topic(
-            &ros_name(&node.namespace().to_string(), topic)?,
+            &ros_name(node.namespace(), topic)?,
             type_name::<T>(),
             &qos,
         )
@@ -221,7 +221,7 @@ fn subscription<T: RosType + DeserializeOwned + 'static>(
 ) -> Result<Subscription<T>, DdsError> {
     let t = node
         .create_topic(
-            &ros_name(&node.namespace().to_string(), topic)?,
+            &ros_name(node.namespace(), topic)?,
             type_name::<T>(),
             &CMD_VEL,
         )

@@ -135,9 +135,6 @@ fn real_main() -> Result<(), Result<Refused, anyhow::Error>> {
 }
 
 fn run(config: BridgeConfig, names: ServiceNames) -> Result<()> {
-    if config.bridge.middleware == Middleware::Zenoh {
-        anyhow::bail!("middleware = \"zenoh\" is not built into this balanced-ros");
-    }
     let stop = Arc::new(AtomicBool::new(false));
     for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
         signal_hook::flag::register(signal, Arc::clone(&stop)).context("installing signals")?;
