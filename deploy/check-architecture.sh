@@ -43,8 +43,9 @@ forbid tunnel control settings drivers daemon sim plant-sim
 # ROS 2 is the bridge's alone: a client of the daemon's services, never the loop or the drives.
 forbid ros-bridge control settings drivers daemon sim plant-sim monitor
 for crate in control settings sim os ipc-types records figures drivers daemon plant-sim monitor replay identify demo bench tunnel; do
-    forbid "$crate" ros2-client rustdds
+    forbid "$crate" ros2-client rustdds hiroz hiroz-msgs
 done
+forbid ros-bridge iceoryx2-link iceoryx2-link-tunnel iceoryx2-integrations-zenoh-link-carrier
 
 python3 deploy/check-workspace.py || fail=1
 

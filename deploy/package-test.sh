@@ -54,6 +54,7 @@ expect+=(/usr/lib/systemd/system/balanced.service /usr/lib/systemd/system/balanc
 conffiles_expected="/etc/balanced/balanced.toml
 /etc/balanced/iceoryx2.toml
 /etc/balanced/robot.toml
+/etc/balanced/ros-zenoh.json5
 /etc/balanced/ros.toml
 /etc/balanced/tunnel/robot.json5
 /etc/sudoers.d/balanced-operators"
@@ -64,7 +65,7 @@ check "the sudoers drop-in is root's, mode 0440" \
 
 dpkg-deb -e "$deb" "$scratch/control"
 check "the conffiles are /etc/balanced's and the sudoers drop-in" \
-    diff <(sort "$scratch/control/conffiles") <(echo "$conffiles_expected")
+    diff <(LC_ALL=C sort "$scratch/control/conffiles") <(LC_ALL=C sort <<<"$conffiles_expected")
 check "Depends names the C library (\$auto)" grep -qE '^Depends:.*libc6' "$scratch/control/control"
 never_start() {
     ! grep -nE '(systemctl|deb-systemd-invoke) +(--[a-z-]+ +)*(enable|start|restart|try-restart|reload-or-restart)|deb-systemd-helper|#DEBHELPER#' \

@@ -284,13 +284,6 @@ impl BridgeConfig {
         }
         ipc_types::ServiceNames::new(&b.prefix)
             .map_err(|e| invalid("bridge.prefix", format!("{:?}", b.prefix), &e.to_string()))?;
-        if b.middleware == Middleware::Zenoh {
-            return Err(invalid(
-                "bridge.middleware",
-                "\"zenoh\"".into(),
-                "rmw_zenoh is not built into this balanced-ros yet: use \"dds\"",
-            ));
-        }
         match (b.middleware, &b.zenoh_config) {
             (Middleware::Zenoh, None) => {
                 return Err(invalid(

@@ -13,7 +13,7 @@ use thiserror::Error;
 
 use crate::config::BridgeConfig;
 use crate::msg::*;
-use crate::Outputs;
+use crate::{Incoming, Inputs, Outputs};
 
 #[derive(Debug, Error)]
 pub enum DdsError {
@@ -56,12 +56,6 @@ pub struct DdsSide {
     // Last: fields drop in order, and the endpoints go before their node and participant.
     node: Node,
     _context: Context,
-}
-
-/// A `/cmd_vel` message as it came off the wire.
-pub enum Incoming {
-    Twist(Twist, Option<Time>),
-    Malformed(String),
 }
 
 fn topic_error(topic: &str, e: impl std::fmt::Debug) -> DdsError {
@@ -134,10 +128,11 @@ impl DdsSide {
     pub fn odom_subscribers(&self) -> usize {
         self.odom.get_subscription_count(&self.node)
     }
+}
 
-    /// Every `/cmd_vel` message that arrived, at most `max` (a payload that fails to decode is
-    /// taken off the queue and reported, never retried).
-    pub fn take_cmd_vel(&self, max: usize, out: &mut Vec<Incoming>) {
+impl Inputs for DdsSide {
+    /// A payload that fails to decode is taken off the queue and reported, never retried.
+    fn take_cmd_vel(&self, max: usize, out: &mut Vec<Incoming>) {
         let Some(sub) = &self.cmd_vel else { return };
         for _ in 0..max {
             let item = match sub {
@@ -198,11 +193,7 @@ fn publisher_qos<T: RosType + Serialize>(
     qos: QosProfile,
 ) -> Result<Publisher<T>, DdsError> {
     let t = node
-        .create_topic(
-            &ros_name(node.namespace(), topic)?,
-            type_name::<T>(),
-            &qos,
-        )
+        .create_topic(&ros_name(node.namespace(), topic)?, type_name::<T>(), &qos)
         .map_err(|e| topic_error(topic, e))?;
     node.create_publisher::<T>(&t, None)
         .map_err(|e| topic_error(topic, e))

@@ -8,7 +8,7 @@
 //! - [`convert`]: samples → messages (pure);
 //! - [`cmd_vel`]: the `/cmd_vel` gate (pure, injected time);
 //! - [`bridge`]: both together, generic over the middleware's [`Outputs`];
-//! - [`daemon`]: the iceoryx2 side; [`dds`]: the DDS side.
+//! - [`daemon`]: the iceoryx2 side; [`dds`] and [`zenoh_side`]: the two ROS 2 middlewares.
 
 pub mod bridge;
 pub mod cmd_vel;
@@ -17,8 +17,9 @@ pub mod convert;
 pub mod daemon;
 pub mod dds;
 pub mod msg;
+pub mod zenoh_side;
 
-use msg::{BatteryState, DiagnosticArray, Imu, JointState, Odometry, TfMessage};
+use msg::{BatteryState, DiagnosticArray, Imu, JointState, Odometry, TfMessage, Time, Twist};
 
 /// Where the bridge's messages go: one implementation per middleware.
 pub trait Outputs {
@@ -28,4 +29,18 @@ pub trait Outputs {
     fn battery(&mut self, m: BatteryState) -> Result<(), String>;
     fn joint_state(&mut self, m: JointState) -> Result<(), String>;
     fn diagnostics(&mut self, m: DiagnosticArray) -> Result<(), String>;
+}
+
+/// A `/cmd_vel` message as it came off the wire.
+pub enum Incoming {
+    /// Decoded: the twist and, for TwistStamped, its stamp.
+    Twist(Twist, Option<Time>),
+    /// Did not decode as the configured type: why.
+    Malformed(String),
+}
+
+/// Where `/cmd_vel` comes from: one implementation per middleware.
+pub trait Inputs {
+    /// Every message that arrived, at most `max`.
+    fn take_cmd_vel(&self, max: usize, out: &mut Vec<Incoming>);
 }

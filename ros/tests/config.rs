@@ -56,7 +56,7 @@ fn absurd_values_are_refused_naming_the_key() {
         (
             "middleware = \"dds\"",
             "middleware = \"zenoh\"",
-            "bridge.middleware",
+            "bridge.zenoh_config",
         ),
         ("odom = \"odom\"", "odom = \"/odom\"", "frames.odom"),
         ("base = \"base_link\"", "base = \"odom\"", "frames.base"),

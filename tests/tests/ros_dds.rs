@@ -8,91 +8,18 @@ mod ros_rig;
 use std::time::Duration;
 
 use e2e::*;
-use ipc_types::{LoopInput, Mode, StateSample};
 use ros_rig::*;
 use serde_json::Value;
 
-/// commands.accel_limit_m_s2 of deploy/config/paper.toml: a zero is reached at this rate.
-const ACCEL: f64 = 0.5;
-/// cmd_vel.timeout_ms of deploy/config/ros.toml.
-const TIMEOUT_S: f64 = 0.25;
-/// robot.toml's wheel radius and track.
-const R: f64 = 0.065;
-const TRACK: f64 = 0.36;
-
-/// A balancing robot (daemon and simulator on `reference`), a collector, the namespace and the
-/// bridge with `subs` applied to deploy/config/ros.toml.
-fn rig(
-    test: &str,
-    reference: &[(&str, String)],
-    subs: &[(&str, String)],
-) -> (System, Collector, NetNs, Proc) {
-    let system = System::start(test, None, "calm", reference, &[]);
-    // deploy/config/paper.toml arms on start (control.arm_on_start).
-    let collector = Collector::start(&system.name, Duration::from_secs(20));
-    assert!(
-        collector.wait_for_mode(Mode::Running, Duration::from_secs(20)),
-        "never Running\n{}",
-        system.logs()
-    );
-    let ns = NetNs::new();
-    let config = bridge_config(&system.dir, &system.name, subs);
-    let bridge = start_bridge(&ns, &system.dir, &config);
-    (system, collector, ns, bridge)
-}
-
-fn cmd_vel_on(stamped: bool) -> Vec<(&'static str, String)> {
-    vec![
-        ("enabled = false", "enabled = true".into()),
-        ("stamped = false", format!("stamped = {stamped}")),
-    ]
-}
-
-fn velocity_inputs(states: &[StateSample]) -> Vec<&StateSample> {
-    states
-        .iter()
-        .filter(|s| s.input == LoopInput::SetVelocity.code())
-        .collect()
-}
-
-/// The state sample nearest to a ROS stamp, and how far from it (ns).
-fn state_at<'a>(states: &'a [StateSample], stamp: &Value, offset: i128) -> (&'a StateSample, i128) {
-    let mono = stamp_ns(stamp) - offset;
-    let s = states
-        .iter()
-        .min_by_key(|s| (s.t_ns as i128 - mono).abs())
-        .expect("state samples");
-    (s, (s.t_ns as i128 - mono).abs())
-}
-
-fn yaw(q: &Value) -> f64 {
-    let (z, w) = (num(&q["z"]), num(&q["w"]));
-    assert_eq!(
-        (num(&q["x"]), num(&q["y"])),
-        (0.0, 0.0),
-        "a planar rotation: {q}"
-    );
-    2.0 * z.atan2(w)
-}
-
-fn wrap(a: f64) -> f64 {
-    (a + std::f64::consts::PI).rem_euclid(2.0 * std::f64::consts::PI) - std::f64::consts::PI
-}
-
-fn assert_close(a: f64, b: f64, what: &str) {
-    assert!(
-        (a - b).abs() <= 1e-9 * b.abs().max(1.0),
-        "{what}: {a} vs {b}"
-    );
-}
-
-fn percentile(sorted: &[f64], q: f64) -> f64 {
-    sorted[((sorted.len() - 1) as f64 * q).round() as usize]
-}
-
 #[test]
 fn every_topic_decodes_and_the_odometry_is_the_daemons_state() {
-    let (system, collector, ns, bridge) = rig("ros-topics", &[], &[]);
+    let Rig {
+        system,
+        collector,
+        ns,
+        bridge,
+        ..
+    } = rig("ros-topics", &[], &[], false);
     let seconds = 4.0;
     let report = ns.listen(
         &system.dir,
@@ -136,120 +63,7 @@ fn every_topic_decodes_and_the_odometry_is_the_daemons_state() {
             "{topic} {ty} not offered: {theirs:?}"
         );
     }
-    for topic in [
-        "odom",
-        "tf",
-        "imu",
-        "battery_state",
-        "joint_states",
-        "diagnostics",
-    ] {
-        let m = messages(&report, topic);
-        assert!(!m.is_empty(), "no {topic}\n{}", bridge.log());
-        assert!(
-            m.iter().all(|m| m["encapsulation"] == "0001"),
-            "{topic}: not plain CDR_LE"
-        );
-        eprintln!(
-            "{topic}: {} messages in {seconds} s ({:.1} Hz)",
-            m.len(),
-            m.len() as f64 / seconds
-        );
-    }
-    // 50 Hz from a 500 Hz loop: decimated, not every sample.
-    let odom = messages(&report, "odom");
-    let hz = odom.len() as f64 / seconds;
-    assert!(
-        (25.0..=60.0).contains(&hz),
-        "/odom at {hz:.1} Hz, configured 50"
-    );
-
-    for m in odom {
-        let d = &m["data"];
-        assert_eq!(
-            (
-                d["header"]["frame_id"].as_str(),
-                d["child_frame_id"].as_str()
-            ),
-            (Some("odom"), Some("base_link"))
-        );
-        let (st, dt) = state_at(&rec.states, &d["header"]["stamp"], offset);
-        assert!(
-            dt < 1_000_000,
-            "no state within 1 ms of the stamp ({dt} ns)"
-        );
-        let p = &d["pose"]["pose"];
-        assert_close(num(&p["position"]["x"]), st.x_world, "x");
-        assert_close(num(&p["position"]["y"]), st.y_world, "y");
-        assert!(wrap(yaw(&p["orientation"]) - st.delta).abs() < 1e-9, "yaw");
-        assert_close(num(&d["twist"]["twist"]["linear"]["x"]), st.v, "v");
-        assert_close(num(&d["twist"]["twist"]["angular"]["z"]), st.omega, "omega");
-        for cov in [&d["pose"]["covariance"], &d["twist"]["covariance"]] {
-            let c: Vec<f64> = cov.as_array().unwrap().iter().map(num).collect();
-            assert_eq!(c.len(), 36);
-            for (i, v) in c.iter().enumerate() {
-                if i % 7 == 0 {
-                    assert!(*v > 0.0, "a zero variance on the diagonal: {c:?}");
-                } else {
-                    assert_eq!(*v, 0.0);
-                }
-            }
-        }
-    }
-    for m in messages(&report, "tf") {
-        let t = &m["data"]["transforms"][0];
-        let (st, _) = state_at(&rec.states, &t["header"]["stamp"], offset);
-        assert_eq!(t["child_frame_id"], "base_link");
-        assert_close(num(&t["transform"]["translation"]["x"]), st.x_world, "tf x");
-    }
-    for m in messages(&report, "imu") {
-        let d = &m["data"];
-        assert_eq!(
-            num(&d["orientation_covariance"][0]),
-            -1.0,
-            "no orientation estimate"
-        );
-        let (st, _) = state_at(&rec.states, &d["header"]["stamp"], offset);
-        assert_close(num(&d["angular_velocity"]["y"]), st.theta_dot, "pitch rate");
-        assert_close(num(&d["angular_velocity"]["z"]), st.omega, "yaw rate");
-    }
-    for m in messages(&report, "joint_states") {
-        let d = &m["data"];
-        assert_eq!(
-            d["name"],
-            serde_json::json!(["left_wheel_joint", "right_wheel_joint"])
-        );
-        let (st, _) = state_at(&rec.states, &d["header"]["stamp"], offset);
-        let v: Vec<f64> = d["velocity"].as_array().unwrap().iter().map(num).collect();
-        assert!(
-            (v[0] - (st.v - st.omega * TRACK / 2.0) / R).abs() < 1e-9,
-            "left wheel rate"
-        );
-        assert!(
-            (v[1] - (st.v + st.omega * TRACK / 2.0) / R).abs() < 1e-9,
-            "right wheel rate"
-        );
-    }
-    let volts: Vec<f32> = rec.health.iter().map(|h| h.battery_v).collect();
-    for m in messages(&report, "battery_state") {
-        let d = &m["data"];
-        let v = num(&d["voltage"]) as f32;
-        assert!(volts.contains(&v), "voltage {v} is no health sample's");
-        let pct = num(&d["percentage"]);
-        assert!((0.0..=1.0).contains(&pct), "percentage {pct}");
-        assert!(
-            num(&d["charge"]).is_nan() && num(&d["temperature"]).is_nan(),
-            "unmeasured as NaN"
-        );
-    }
-    let diag = &messages(&report, "diagnostics").last().unwrap()["data"]["status"];
-    let controller = diag
-        .as_array()
-        .unwrap()
-        .iter()
-        .find(|s| s["name"] == "balanced: controller")
-        .expect("the controller's status");
-    assert_eq!(controller["message"], "Running");
+    assert_topics_agree(&report, &rec, offset, seconds, &bridge.log());
 
     // `ros2 node list` would show the node.
     let out = system.dir.join("graph.json");
@@ -268,8 +82,18 @@ fn every_topic_decodes_and_the_odometry_is_the_daemons_state() {
 
 #[test]
 fn cmd_vel_drives_the_robot_and_it_comes_to_rest_when_the_stream_stops() {
-    let (_system, collector, ns, bridge) =
-        rig("ros-drive", &commands_reference(), &cmd_vel_on(false));
+    let Rig {
+        system: _system,
+        collector,
+        ns,
+        bridge,
+        ..
+    } = rig(
+        "ros-drive",
+        &commands_reference(),
+        &cmd_vel_on(false),
+        false,
+    );
     // 20 Hz for 3 s, each message's linear.x its own (0.2 + k·1e-4), so each is found in the loop.
     let sent = ns.peer(&[
         "publish",
@@ -346,7 +170,13 @@ fn cmd_vel_drives_the_robot_and_it_comes_to_rest_when_the_stream_stops() {
 
 #[test]
 fn with_cmd_vel_disabled_nothing_in_ros_moves_the_robot() {
-    let (system, collector, ns, bridge) = rig("ros-disabled", &commands_reference(), &[]);
+    let Rig {
+        system,
+        collector,
+        ns,
+        bridge,
+        ..
+    } = rig("ros-disabled", &commands_reference(), &[], false);
     let sent = ns.peer(&[
         "publish",
         "--unstamped",
@@ -386,7 +216,13 @@ fn with_cmd_vel_disabled_nothing_in_ros_moves_the_robot() {
 
 #[test]
 fn bad_cmd_vel_is_refused_counted_logged_once_and_never_drives() {
-    let (system, collector, ns, bridge) = rig("ros-bad", &commands_reference(), &cmd_vel_on(true));
+    let Rig {
+        system,
+        collector,
+        ns,
+        bridge,
+        ..
+    } = rig("ros-bad", &commands_reference(), &cmd_vel_on(true), false);
     let publish = |extra: &[&str]| {
         let mut args = vec![
             "publish",
@@ -463,8 +299,18 @@ fn bad_cmd_vel_is_refused_counted_logged_once_and_never_drives() {
 
 #[test]
 fn a_cmd_vel_flood_reaches_the_daemon_at_the_forward_rate() {
-    let (system, collector, ns, bridge) =
-        rig("ros-flood", &commands_reference(), &cmd_vel_on(false));
+    let Rig {
+        system,
+        collector,
+        ns,
+        bridge,
+        ..
+    } = rig(
+        "ros-flood",
+        &commands_reference(),
+        &cmd_vel_on(false),
+        false,
+    );
     let sent = ns.peer(&[
         "publish",
         "--unstamped",

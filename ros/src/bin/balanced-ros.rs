@@ -16,8 +16,10 @@ use ros_bridge::bridge::{Bridge, Note};
 use ros_bridge::config::{BridgeConfig, Middleware};
 use ros_bridge::convert::Stamper;
 use ros_bridge::daemon::Daemon;
-use ros_bridge::dds::{DdsSide, Incoming};
+use ros_bridge::dds::DdsSide;
 use ros_bridge::msg::Time;
+use ros_bridge::zenoh_side::ZenohSide;
+use ros_bridge::{Incoming, Inputs, Outputs};
 
 /// The shipped place of the configuration.
 const CONFIG: &str = "/etc/balanced/ros.toml";
@@ -139,8 +141,26 @@ fn run(config: BridgeConfig, names: ServiceNames) -> Result<()> {
     for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
         signal_hook::flag::register(signal, Arc::clone(&stop)).context("installing signals")?;
     }
-    let mut daemon = Daemon::new(names).context("the daemon's iceoryx2 domain")?;
-    let mut side = DdsSide::open(&config)?;
+    let daemon = Daemon::new(names).context("the daemon's iceoryx2 domain")?;
+    match (config.bridge.middleware, config.bridge.zenoh_config.clone()) {
+        (Middleware::Zenoh, Some(zenoh)) => {
+            let side = ZenohSide::open(&config, &zenoh)?;
+            serve(config, daemon, side, &stop)
+        }
+        _ => {
+            let side = DdsSide::open(&config)?;
+            serve(config, daemon, side, &stop)
+        }
+    }
+}
+
+/// The bridge's loop, the same for both middlewares.
+fn serve(
+    config: BridgeConfig,
+    mut daemon: Daemon,
+    mut side: impl Inputs + Outputs,
+    stop: &AtomicBool,
+) -> Result<()> {
     eprintln!("balanced-ros: {}", describe(&config));
     let mut bridge = Bridge::new(config, Instant::now());
     let mut notes = Vec::new();

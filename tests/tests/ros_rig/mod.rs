@@ -8,6 +8,8 @@ use std::process::{Child, Command, Stdio};
 use std::time::Duration;
 
 use e2e::*;
+use ipc_types::{LoopInput, Mode, StateSample};
+use serde_json::Value;
 
 /// A network namespace held open by a sleeping process; others join it with `nsenter`.
 pub struct NetNs {
@@ -60,17 +62,58 @@ impl NetNs {
     /// Runs the DDS peer with `args` (`--iface lo` added) and returns the JSON it printed on
     /// stdout, parsed (`Null` when it printed none).
     pub fn peer(&self, args: &[&str]) -> serde_json::Value {
-        let script = repo().join("ros/peers/dds_peer.py");
+        self.run_peer("dds_peer.py", args, &["--iface", "lo"])
+    }
+
+    /// The rmw_zenoh peer with `args`: a client of the router at `router` (as rmw_zenoh advises
+    /// for tools; a router forwards between peers only with gossip), no scouting.
+    pub fn zenoh_peer(&self, router: &str, args: &[&str]) -> serde_json::Value {
+        self.run_peer(
+            "zenoh_peer.py",
+            args,
+            &["--connect", router, "--no-scouting"],
+        )
+    }
+
+    /// A stand-in for `rmw_zenohd` (zenoh_peer.py's router) listening at `endpoint`.
+    pub fn zenoh_router(&self, dir: &Path, endpoint: &str) -> Proc {
+        let script = repo().join("ros/peers/zenoh_peer.py");
+        let line = format!(
+            "exec python3 {} router --listen {endpoint} --no-scouting --seconds 600 1>&2",
+            script.display()
+        );
+        let router = self.spawn(
+            "zenoh-router",
+            Path::new("sh"),
+            &["-c", &line],
+            dir.join("router.log"),
+        );
+        let deadline = std::time::Instant::now() + Duration::from_secs(20);
+        while !router.log().contains("\"ready\"") {
+            assert!(
+                std::time::Instant::now() < deadline,
+                "the router never got ready:\n{}",
+                router.log()
+            );
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        router
+    }
+
+    fn run_peer(&self, script: &str, args: &[&str], extra: &[&str]) -> serde_json::Value {
+        let script = repo().join("ros/peers").join(script);
         let mut all = vec![script.to_str().unwrap()];
         all.extend_from_slice(args);
-        all.extend_from_slice(&["--iface", "lo"]);
+        all.extend_from_slice(extra);
         let (nsenter, all) = self.command(Path::new("python3"), &all);
-        let out = Command::new(nsenter).args(&all).output().expect(
-            "python3 with cyclonedds and rosbags: deploy/ros/install-peers.sh installs them",
-        );
+        let out = Command::new(nsenter)
+            .args(&all)
+            .output()
+            .expect("python3 with cyclonedds, rosbags and eclipse-zenoh: deploy/ros/install-peers.sh installs them");
         assert!(
             out.status.success(),
-            "dds_peer.py {args:?}: {}\n{}",
+            "{} {args:?}: {}\n{}",
+            script.display(),
             out.status,
             String::from_utf8_lossy(&out.stderr)
         );
@@ -78,9 +121,16 @@ impl NetNs {
         // `listen --out FILE` prints a summary, not JSON: the report is the file.
         match text.lines().rev().find(|l| l.starts_with('{')) {
             Some(last) => serde_json::from_str(last)
-                .unwrap_or_else(|e| panic!("dds_peer.py {args:?}: {e}: {last}")),
+                .unwrap_or_else(|e| panic!("{} {args:?}: {e}: {last}", script.display())),
             None => serde_json::Value::Null,
         }
+    }
+
+    /// A JSON report the peer writes to `--out FILE` (`args` without it).
+    pub fn report(&self, dir: &Path, name: &str, run: impl FnOnce(&[&str])) -> serde_json::Value {
+        let out = dir.join(format!("{name}.json"));
+        run(&["--out", out.to_str().unwrap()]);
+        serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap()
     }
 
     /// `listen` for `seconds` on `topics`: the peer's JSON report.
@@ -165,4 +215,241 @@ pub fn num(v: &serde_json::Value) -> f64 {
         Some("-Infinity") => f64::NEG_INFINITY,
         _ => panic!("not a number: {v}"),
     })
+}
+
+/// commands.accel_limit_m_s2 of deploy/config/paper.toml: a zero is reached at this rate.
+pub const ACCEL: f64 = 0.5;
+/// cmd_vel.timeout_ms of deploy/config/ros.toml.
+pub const TIMEOUT_S: f64 = 0.25;
+/// robot.toml's wheel radius and track.
+pub const R: f64 = 0.065;
+pub const TRACK: f64 = 0.36;
+
+/// The rmw_zenoh router's endpoint inside a test's namespace.
+pub const ROUTER: &str = "tcp/127.0.0.1:7447";
+
+/// A balancing robot, a collector on it, the namespace, and the bridge in it.
+pub struct Rig {
+    pub system: System,
+    pub collector: Collector,
+    pub ns: NetNs,
+    /// The stand-in rmw_zenohd, for `middleware = "zenoh"`.
+    pub router: Option<Proc>,
+    pub bridge: Proc,
+}
+
+/// [`Rig`]: daemon and simulator on `reference` (substitutions of deploy/config/paper.toml),
+/// the bridge with `subs` applied to deploy/config/ros.toml; with `zenoh`, on rmw_zenoh through
+/// a router at [`ROUTER`].
+pub fn rig(test: &str, reference: &[(&str, String)], subs: &[(&str, String)], zenoh: bool) -> Rig {
+    let system = System::start(test, None, "calm", reference, &[]);
+    // deploy/config/paper.toml arms on start (control.arm_on_start).
+    let collector = Collector::start(&system.name, Duration::from_secs(20));
+    assert!(
+        collector.wait_for_mode(Mode::Running, Duration::from_secs(20)),
+        "never Running\n{}",
+        system.logs()
+    );
+    let ns = NetNs::new();
+    let mut subs = subs.to_vec();
+    let router = zenoh.then(|| {
+        let text = std::fs::read_to_string(repo().join("deploy/ros/zenoh.json5"))
+            .unwrap()
+            .replace("tcp/localhost:7447", ROUTER);
+        let path = system.dir.join("ros-zenoh.json5");
+        std::fs::write(&path, text).unwrap();
+        subs.push(("middleware = \"dds\"", "middleware = \"zenoh\"".into()));
+        subs.push((
+            "# zenoh_config = \"/etc/balanced/ros-zenoh.json5\"",
+            format!("zenoh_config = \"{}\"", path.display()),
+        ));
+        ns.zenoh_router(&system.dir, ROUTER)
+    });
+    let config = bridge_config(&system.dir, &system.name, &subs);
+    let bridge = start_bridge(&ns, &system.dir, &config);
+    Rig {
+        system,
+        collector,
+        ns,
+        router,
+        bridge,
+    }
+}
+
+pub fn cmd_vel_on(stamped: bool) -> Vec<(&'static str, String)> {
+    vec![
+        ("enabled = false", "enabled = true".into()),
+        ("stamped = false", format!("stamped = {stamped}")),
+    ]
+}
+
+pub fn velocity_inputs(states: &[StateSample]) -> Vec<&StateSample> {
+    states
+        .iter()
+        .filter(|s| s.input == LoopInput::SetVelocity.code())
+        .collect()
+}
+
+/// The state sample nearest to a ROS stamp, and how far from it (ns).
+pub fn state_at<'a>(
+    states: &'a [StateSample],
+    stamp: &Value,
+    offset: i128,
+) -> (&'a StateSample, i128) {
+    let mono = stamp_ns(stamp) - offset;
+    let s = states
+        .iter()
+        .min_by_key(|s| (s.t_ns as i128 - mono).abs())
+        .expect("state samples");
+    (s, (s.t_ns as i128 - mono).abs())
+}
+
+pub fn yaw(q: &Value) -> f64 {
+    let (z, w) = (num(&q["z"]), num(&q["w"]));
+    assert_eq!(
+        (num(&q["x"]), num(&q["y"])),
+        (0.0, 0.0),
+        "a planar rotation: {q}"
+    );
+    2.0 * z.atan2(w)
+}
+
+pub fn wrap(a: f64) -> f64 {
+    (a + std::f64::consts::PI).rem_euclid(2.0 * std::f64::consts::PI) - std::f64::consts::PI
+}
+
+pub fn assert_close(a: f64, b: f64, what: &str) {
+    assert!(
+        (a - b).abs() <= 1e-9 * b.abs().max(1.0),
+        "{what}: {a} vs {b}"
+    );
+}
+
+pub fn percentile(sorted: &[f64], q: f64) -> f64 {
+    sorted[((sorted.len() - 1) as f64 * q).round() as usize]
+}
+
+/// Every topic of a `listen` report decodes from plain CDR and agrees with the daemon's
+/// recording: each `/odom` is the state sample of its stamp, and so on (docs/ros2.md, "Tests").
+pub fn assert_topics_agree(
+    report: &Value,
+    rec: &Recording,
+    offset: i128,
+    seconds: f64,
+    bridge_log: &str,
+) {
+    for topic in [
+        "odom",
+        "tf",
+        "imu",
+        "battery_state",
+        "joint_states",
+        "diagnostics",
+    ] {
+        let m = messages(&report, topic);
+        assert!(!m.is_empty(), "no {topic}\n{}", bridge_log);
+        assert!(
+            m.iter().all(|m| m["encapsulation"] == "0001"),
+            "{topic}: not plain CDR_LE"
+        );
+        eprintln!(
+            "{topic}: {} messages in {seconds} s ({:.1} Hz)",
+            m.len(),
+            m.len() as f64 / seconds
+        );
+    }
+    // 50 Hz from a 500 Hz loop: decimated, not every sample.
+    let odom = messages(&report, "odom");
+    let hz = odom.len() as f64 / seconds;
+    assert!(
+        (25.0..=60.0).contains(&hz),
+        "/odom at {hz:.1} Hz, configured 50"
+    );
+
+    for m in odom {
+        let d = &m["data"];
+        assert_eq!(
+            (
+                d["header"]["frame_id"].as_str(),
+                d["child_frame_id"].as_str()
+            ),
+            (Some("odom"), Some("base_link"))
+        );
+        let (st, dt) = state_at(&rec.states, &d["header"]["stamp"], offset);
+        assert!(
+            dt < 1_000_000,
+            "no state within 1 ms of the stamp ({dt} ns)"
+        );
+        let p = &d["pose"]["pose"];
+        assert_close(num(&p["position"]["x"]), st.x_world, "x");
+        assert_close(num(&p["position"]["y"]), st.y_world, "y");
+        assert!(wrap(yaw(&p["orientation"]) - st.delta).abs() < 1e-9, "yaw");
+        assert_close(num(&d["twist"]["twist"]["linear"]["x"]), st.v, "v");
+        assert_close(num(&d["twist"]["twist"]["angular"]["z"]), st.omega, "omega");
+        for cov in [&d["pose"]["covariance"], &d["twist"]["covariance"]] {
+            let c: Vec<f64> = cov.as_array().unwrap().iter().map(num).collect();
+            assert_eq!(c.len(), 36);
+            for (i, v) in c.iter().enumerate() {
+                if i % 7 == 0 {
+                    assert!(*v > 0.0, "a zero variance on the diagonal: {c:?}");
+                } else {
+                    assert_eq!(*v, 0.0);
+                }
+            }
+        }
+    }
+    for m in messages(&report, "tf") {
+        let t = &m["data"]["transforms"][0];
+        let (st, _) = state_at(&rec.states, &t["header"]["stamp"], offset);
+        assert_eq!(t["child_frame_id"], "base_link");
+        assert_close(num(&t["transform"]["translation"]["x"]), st.x_world, "tf x");
+    }
+    for m in messages(&report, "imu") {
+        let d = &m["data"];
+        assert_eq!(
+            num(&d["orientation_covariance"][0]),
+            -1.0,
+            "no orientation estimate"
+        );
+        let (st, _) = state_at(&rec.states, &d["header"]["stamp"], offset);
+        assert_close(num(&d["angular_velocity"]["y"]), st.theta_dot, "pitch rate");
+        assert_close(num(&d["angular_velocity"]["z"]), st.omega, "yaw rate");
+    }
+    for m in messages(&report, "joint_states") {
+        let d = &m["data"];
+        assert_eq!(
+            d["name"],
+            serde_json::json!(["left_wheel_joint", "right_wheel_joint"])
+        );
+        let (st, _) = state_at(&rec.states, &d["header"]["stamp"], offset);
+        let v: Vec<f64> = d["velocity"].as_array().unwrap().iter().map(num).collect();
+        assert!(
+            (v[0] - (st.v - st.omega * TRACK / 2.0) / R).abs() < 1e-9,
+            "left wheel rate"
+        );
+        assert!(
+            (v[1] - (st.v + st.omega * TRACK / 2.0) / R).abs() < 1e-9,
+            "right wheel rate"
+        );
+    }
+    let volts: Vec<f32> = rec.health.iter().map(|h| h.battery_v).collect();
+    for m in messages(&report, "battery_state") {
+        let d = &m["data"];
+        let v = num(&d["voltage"]) as f32;
+        assert!(volts.contains(&v), "voltage {v} is no health sample's");
+        let pct = num(&d["percentage"]);
+        assert!((0.0..=1.0).contains(&pct), "percentage {pct}");
+        assert!(
+            num(&d["charge"]).is_nan() && num(&d["temperature"]).is_nan(),
+            "unmeasured as NaN"
+        );
+    }
+    let diag = &messages(&report, "diagnostics").last().unwrap()["data"]["status"];
+    let controller = diag
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|s| s["name"] == "balanced: controller")
+        .expect("the controller's status");
+    assert_eq!(controller["message"], "Running");
 }
