@@ -153,7 +153,8 @@ fn cmd_vel_over_rmw_zenoh_drives_bad_input_is_refused_and_the_stream_end_stops()
         let n = log.matches(&format!("/cmd_vel refused ({cause})")).count();
         assert_eq!(n, 1, "'{cause}' logged {n} times (20 messages each)\n{log}");
     }
-    eprintln!("wrong hash: {wrong}");
+    // Another definition's hash is another key: Zenoh never routes it to the bridge.
+    assert_eq!(wrong["zenoh_matching_ever"], false, "{wrong}");
 
     // A good stream drives, each message told apart by its linear.x.
     let sent = ns.zenoh_peer(

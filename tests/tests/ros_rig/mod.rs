@@ -1,6 +1,8 @@
 //! The set-up of the ROS 2 tests: a private network namespace (loopback only, multicast on it,
-//! so no DDS discovery leaves the test), `balanced-ros` in it, and the third-party peer
-//! (ros/peers/dds_peer.py, Cyclone DDS) beside it.
+//! so no discovery leaves the test), `balanced-ros` in it, and the third-party peers beside it
+//! (ros/peers/: Cyclone DDS, and Zenoh as router and rmw_zenoh peer).
+// Each test binary that includes this module uses a part of it.
+#![allow(dead_code)]
 
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
@@ -71,7 +73,7 @@ impl NetNs {
         self.run_peer(
             "zenoh_peer.py",
             args,
-            &["--connect", router, "--no-scouting"],
+            &["--connect", router, "--no-scouting", "--mode", "client"],
         )
     }
 
@@ -346,7 +348,7 @@ pub fn assert_topics_agree(
         "joint_states",
         "diagnostics",
     ] {
-        let m = messages(&report, topic);
+        let m = messages(report, topic);
         assert!(!m.is_empty(), "no {topic}\n{}", bridge_log);
         assert!(
             m.iter().all(|m| m["encapsulation"] == "0001"),
@@ -359,7 +361,7 @@ pub fn assert_topics_agree(
         );
     }
     // 50 Hz from a 500 Hz loop: decimated, not every sample.
-    let odom = messages(&report, "odom");
+    let odom = messages(report, "odom");
     let hz = odom.len() as f64 / seconds;
     assert!(
         (25.0..=60.0).contains(&hz),
@@ -398,13 +400,13 @@ pub fn assert_topics_agree(
             }
         }
     }
-    for m in messages(&report, "tf") {
+    for m in messages(report, "tf") {
         let t = &m["data"]["transforms"][0];
         let (st, _) = state_at(&rec.states, &t["header"]["stamp"], offset);
         assert_eq!(t["child_frame_id"], "base_link");
         assert_close(num(&t["transform"]["translation"]["x"]), st.x_world, "tf x");
     }
-    for m in messages(&report, "imu") {
+    for m in messages(report, "imu") {
         let d = &m["data"];
         assert_eq!(
             num(&d["orientation_covariance"][0]),
@@ -415,7 +417,7 @@ pub fn assert_topics_agree(
         assert_close(num(&d["angular_velocity"]["y"]), st.theta_dot, "pitch rate");
         assert_close(num(&d["angular_velocity"]["z"]), st.omega, "yaw rate");
     }
-    for m in messages(&report, "joint_states") {
+    for m in messages(report, "joint_states") {
         let d = &m["data"];
         assert_eq!(
             d["name"],
@@ -433,7 +435,7 @@ pub fn assert_topics_agree(
         );
     }
     let volts: Vec<f32> = rec.health.iter().map(|h| h.battery_v).collect();
-    for m in messages(&report, "battery_state") {
+    for m in messages(report, "battery_state") {
         let d = &m["data"];
         let v = num(&d["voltage"]) as f32;
         assert!(volts.contains(&v), "voltage {v} is no health sample's");
@@ -444,7 +446,7 @@ pub fn assert_topics_agree(
             "unmeasured as NaN"
         );
     }
-    let diag = &messages(&report, "diagnostics").last().unwrap()["data"]["status"];
+    let diag = &messages(report, "diagnostics").last().unwrap()["data"]["status"];
     let controller = diag
         .as_array()
         .unwrap()
