@@ -2,7 +2,7 @@
 //! through [`Outputs`], `/cmd_vel` through the [`Gate`] to the daemon. Time is injected (a
 //! monotonic `Instant` and the real-time clock) so tests drive it.
 
-use std::collections::BTreeMap;
+use std::collections::BTreeSet;
 use std::time::{Duration, Instant};
 
 use ipc_types::payloads::{EventSample, HealthSample, LoopStatsSample, StateSample};
@@ -95,7 +95,7 @@ pub struct Bridge {
     battery: Schedule,
     diagnostics: Schedule,
     counts: Counts,
-    logged_refusals: BTreeMap<Refusal, ()>,
+    logged_refusals: BTreeSet<Refusal>,
     last_daemon_reason: Option<String>,
     last_not_forwarded: Option<String>,
 }
@@ -117,7 +117,7 @@ impl Bridge {
             battery: Schedule::new(r.battery_hz, now),
             diagnostics: Schedule::new(r.diagnostics_hz, now),
             counts: Counts::default(),
-            logged_refusals: BTreeMap::new(),
+            logged_refusals: BTreeSet::new(),
             last_daemon_reason: None,
             last_not_forwarded: None,
             config,
@@ -203,7 +203,7 @@ impl Bridge {
             },
             Err(e) => (self.gate.malformed(), e),
         };
-        if self.logged_refusals.insert(why, ()).is_none() {
+        if self.logged_refusals.insert(why) {
             notes.push(Note::Refused { why, detail });
         }
     }

@@ -94,78 +94,11 @@ fn cmd_vel_drives_the_robot_and_it_comes_to_rest_when_the_stream_stops() {
         &cmd_vel_on(false),
         false,
     );
-    // 20 Hz for 3 s, each message's linear.x its own (0.2 + k·1e-4), so each is found in the loop.
-    let sent = ns.peer(&[
-        "publish",
-        "--unstamped",
-        "--v",
-        "0.2",
-        "--w",
-        "0.1",
-        "--v-step",
-        "0.0001",
-        "--rate",
-        "20",
-        "--seconds",
-        "3",
-        "--wait-match",
-        "5",
-    ]);
+    let sent = ns.peer(&DRIVE_STREAM);
     let offset = realtime_minus_monotonic();
     std::thread::sleep(Duration::from_secs(2));
     let rec = collector.snapshot();
-    let inputs = velocity_inputs(&rec.states);
-    assert!(
-        !inputs.is_empty(),
-        "no velocity reached the loop\n{}",
-        bridge.log()
-    );
-
-    let sends = sent["sends"].as_array().unwrap();
-    let mut latencies_ms = Vec::new();
-    for s in sends {
-        let (real, v) = (s[0].as_i64().unwrap() as i128, num(&s[1]));
-        if let Some(st) = inputs.iter().find(|st| st.input_v == v) {
-            latencies_ms.push((st.t_ns as i128 + offset - real) as f64 * 1e-6);
-        }
-    }
-    latencies_ms.sort_by(f64::total_cmp);
-    assert!(
-        latencies_ms.len() * 2 >= sends.len(),
-        "only {} of {} messages reached the loop",
-        latencies_ms.len(),
-        sends.len()
-    );
-    eprintln!(
-        "/cmd_vel -> loop input: {} of {} messages, p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms",
-        latencies_ms.len(),
-        sends.len(),
-        percentile(&latencies_ms, 0.5),
-        percentile(&latencies_ms, 0.99),
-        latencies_ms.last().unwrap()
-    );
-    let v_ref_max = rec.states.iter().map(|s| s.v_ref).fold(0.0, f64::max);
-    assert!(
-        v_ref_max > 0.19,
-        "the reference reached only {v_ref_max} m/s"
-    );
-
-    // The stream stops: one zero after the bridge's timeout, then the acceleration ramp.
-    let last_send = sends.last().unwrap()[0].as_i64().unwrap() as i128;
-    let last_v = num(&sends.last().unwrap()[1]);
-    let at_rest = rec
-        .states
-        .iter()
-        .find(|s| s.t_ns as i128 + offset > last_send && s.v_ref == 0.0 && s.omega_ref == 0.0)
-        .expect("the reference never came to rest");
-    let rest_s = (at_rest.t_ns as i128 + offset - last_send) as f64 * 1e-9;
-    let bound = TIMEOUT_S + last_v / ACCEL + 0.25;
-    eprintln!("stream stopped -> reference at rest: {rest_s:.3} s (bound {bound:.3} s)");
-    assert!(
-        rest_s <= bound,
-        "at rest {rest_s:.3} s after the last message, bound {bound:.3} s"
-    );
-    assert!(bridge.log().contains("went quiet"), "{}", bridge.log());
+    assert_stream_drove_then_rested("DDS", &sent, &rec, offset, &bridge.log());
 }
 
 #[test]

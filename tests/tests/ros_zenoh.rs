@@ -156,68 +156,10 @@ fn cmd_vel_over_rmw_zenoh_drives_bad_input_is_refused_and_the_stream_end_stops()
     // Another definition's hash is another key: Zenoh never routes it to the bridge.
     assert_eq!(wrong["zenoh_matching_ever"], false, "{wrong}");
 
-    // A good stream drives, each message told apart by its linear.x.
-    let sent = ns.zenoh_peer(
-        ROUTER,
-        &[
-            "publish",
-            "--unstamped",
-            "--v",
-            "0.2",
-            "--w",
-            "0.1",
-            "--v-step",
-            "0.0001",
-            "--rate",
-            "20",
-            "--seconds",
-            "3",
-            "--wait-match",
-            "5",
-        ],
-    );
+    // A good stream drives, and its end stops the robot.
+    let sent = ns.zenoh_peer(ROUTER, &DRIVE_STREAM);
     let offset = realtime_minus_monotonic();
     std::thread::sleep(Duration::from_secs(2));
     let rec = collector.snapshot();
-    let inputs = velocity_inputs(&rec.states);
-    let sends = sent["sends"].as_array().expect("the sends");
-    let mut latencies_ms: Vec<f64> = sends
-        .iter()
-        .filter_map(|s| {
-            let (real, v) = (s[0].as_i64().unwrap() as i128, num(&s[1]));
-            inputs
-                .iter()
-                .find(|st| st.input_v == v)
-                .map(|st| (st.t_ns as i128 + offset - real) as f64 * 1e-6)
-        })
-        .collect();
-    latencies_ms.sort_by(f64::total_cmp);
-    assert!(
-        latencies_ms.len() * 2 >= sends.len(),
-        "only {} of {} reached the loop\n{}",
-        latencies_ms.len(),
-        sends.len(),
-        bridge.log()
-    );
-    eprintln!(
-        "rmw_zenoh /cmd_vel -> loop input: {} of {} messages, p50 {:.2} ms, p99 {:.2} ms",
-        latencies_ms.len(),
-        sends.len(),
-        percentile(&latencies_ms, 0.5),
-        percentile(&latencies_ms, 0.99)
-    );
-    let last = sends.last().unwrap();
-    let (last_send, last_v) = (last[0].as_i64().unwrap() as i128, num(&last[1]));
-    let at_rest = rec
-        .states
-        .iter()
-        .find(|s| s.t_ns as i128 + offset > last_send && s.v_ref == 0.0 && s.omega_ref == 0.0)
-        .expect("the reference never came to rest");
-    let rest_s = (at_rest.t_ns as i128 + offset - last_send) as f64 * 1e-9;
-    let bound = TIMEOUT_S + last_v / ACCEL + 0.25;
-    eprintln!("rmw_zenoh stream stopped -> reference at rest: {rest_s:.3} s (bound {bound:.3} s)");
-    assert!(
-        rest_s <= bound,
-        "at rest {rest_s:.3} s after the last message, bound {bound:.3} s"
-    );
+    assert_stream_drove_then_rested("rmw_zenoh", &sent, &rec, offset, &bridge.log());
 }

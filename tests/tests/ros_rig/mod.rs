@@ -455,3 +455,88 @@ pub fn assert_topics_agree(
         .expect("the controller's status");
     assert_eq!(controller["message"], "Running");
 }
+
+/// The `publish` arguments of a driving stream: 20 Hz for 3 s, each message's linear.x its own
+/// (0.2 + k·1e-4), so that each is found in the loop's inputs.
+pub const DRIVE_STREAM: [&str; 14] = [
+    "publish",
+    "--unstamped",
+    "--v",
+    "0.2",
+    "--w",
+    "0.1",
+    "--v-step",
+    "0.0001",
+    "--rate",
+    "20",
+    "--seconds",
+    "3",
+    "--wait-match",
+    "5",
+];
+
+/// A [`DRIVE_STREAM`] (the peer's report `sent`) drove the robot and its end brought the
+/// reference to rest: at least half of the messages reached the loop as its velocity input (the
+/// latencies printed), the reference reached the stream's speed, and it was at rest within the
+/// bridge's timeout + v/a + 0.25 s of the last message, after the bridge's zero.
+pub fn assert_stream_drove_then_rested(
+    label: &str,
+    sent: &Value,
+    rec: &Recording,
+    offset: i128,
+    bridge_log: &str,
+) {
+    let inputs = velocity_inputs(&rec.states);
+    let sends = sent["sends"]
+        .as_array()
+        .expect("the peer lists its sends (--v-step)");
+    let mut latencies_ms: Vec<f64> = sends
+        .iter()
+        .filter_map(|s| {
+            let (real, v) = (s[0].as_i64().unwrap() as i128, num(&s[1]));
+            inputs
+                .iter()
+                .find(|st| st.input_v == v)
+                .map(|st| (st.t_ns as i128 + offset - real) as f64 * 1e-6)
+        })
+        .collect();
+    latencies_ms.sort_by(f64::total_cmp);
+    assert!(
+        latencies_ms.len() * 2 >= sends.len(),
+        "{label}: only {} of {} messages reached the loop\n{bridge_log}",
+        latencies_ms.len(),
+        sends.len()
+    );
+    eprintln!(
+        "{label} /cmd_vel -> loop input: {} of {} messages, p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms",
+        latencies_ms.len(),
+        sends.len(),
+        percentile(&latencies_ms, 0.5),
+        percentile(&latencies_ms, 0.99),
+        latencies_ms.last().unwrap()
+    );
+    let v_ref_max = rec.states.iter().map(|s| s.v_ref).fold(0.0, f64::max);
+    assert!(
+        v_ref_max > 0.19,
+        "{label}: the reference reached only {v_ref_max} m/s"
+    );
+    // The stream stops: one zero after the bridge's timeout, then the acceleration ramp.
+    let last = sends.last().unwrap();
+    let (last_send, last_v) = (last[0].as_i64().unwrap() as i128, num(&last[1]));
+    let at_rest = rec
+        .states
+        .iter()
+        .find(|s| s.t_ns as i128 + offset > last_send && s.v_ref == 0.0 && s.omega_ref == 0.0)
+        .expect("the reference never came to rest");
+    let rest_s = (at_rest.t_ns as i128 + offset - last_send) as f64 * 1e-9;
+    let bound = TIMEOUT_S + last_v / ACCEL + 0.25;
+    eprintln!("{label} stream stopped -> reference at rest: {rest_s:.3} s (bound {bound:.3} s)");
+    assert!(
+        rest_s <= bound,
+        "{label}: at rest {rest_s:.3} s after the last message, bound {bound:.3} s"
+    );
+    assert!(
+        bridge_log.contains("went quiet"),
+        "{label}: no zero after the stream\n{bridge_log}"
+    );
+}
