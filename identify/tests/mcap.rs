@@ -19,7 +19,7 @@ fn scratch(name: &str) -> PathBuf {
 
 /// Arming for 0.2 s (zero torque), then the samples in Running.
 fn write_recording(path: &Path, samples: &[identify::Sample]) {
-    let mut out = McapOut::create(path, "balanced", 0).unwrap();
+    let mut out = McapOut::create(path, "balanced", 0, records::Encoding::Cdr).unwrap();
     let period_ns = 1_000_000u64;
     let arming = 200;
     for k in 0..arming {

@@ -1,6 +1,6 @@
 //! Writing payloads to an MCAP file outside a live recording (a replay's output): the same
-//! channels, schemas and JSON messages `balanced-log` writes, so that the file reads back,
-//! plots and opens in Foxglove like a recording.
+//! channels, schemas and messages `balanced-log` writes, so that the file reads back, plots and
+//! opens in Foxglove like a recording.
 
 use std::borrow::Cow;
 use std::collections::HashMap;
@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use foxglove::{Context, McapAttachment, McapWriterHandle, PartialMetadata, RawChannel};
-use records::{topic_name, Recorded};
+use records::{topic_name, Encoding, Recorded};
 
 use crate::config_tap::{CONFIG_ATTACHMENT, CONFIG_MEDIA_TYPE};
 use crate::recorder::record_channel;
@@ -23,13 +23,19 @@ pub struct McapOut {
     ctx: Arc<Context>,
     writer: Option<McapWriterHandle<BufWriter<File>>>,
     channels: HashMap<&'static str, Arc<RawChannel>>,
+    encoding: Encoding,
     buf: Vec<u8>,
 }
 
 impl McapOut {
     /// Creates `path`; topics are `/{prefix}/{service}`; chunks compressed with zstd at
-    /// `zstd_level` (0: zstd's default, 3; up to 22).
-    pub fn create(path: &Path, prefix: &str, zstd_level: u32) -> Result<Self, MonitorError> {
+    /// `zstd_level` (0: zstd's default, 3; up to 22); messages in `encoding`.
+    pub fn create(
+        path: &Path,
+        prefix: &str,
+        zstd_level: u32,
+        encoding: Encoding,
+    ) -> Result<Self, MonitorError> {
         let ctx = Context::new();
         let file = File::create(path).map_err(|source| MonitorError::Io {
             path: path.to_path_buf(),
@@ -48,24 +54,22 @@ impl McapOut {
             ctx,
             writer: Some(writer),
             channels: HashMap::new(),
+            encoding,
             buf: Vec::with_capacity(1024),
         })
     }
 
-    /// Writes one payload as its JSON record, logged at its own `t_ns`.
+    /// Writes one payload, logged at its own `t_ns`.
     pub fn write<T: Recorded>(&mut self, sample: &T) -> Result<(), MonitorError> {
         let channel = match self.channels.get(T::SERVICE) {
             Some(c) => c,
             None => {
                 let topic = topic_name(&self.prefix, T::SERVICE);
-                let c = record_channel::<T>(&self.ctx, &topic, T::SERVICE)?;
+                let c = record_channel::<T>(&self.ctx, &topic, T::SERVICE, self.encoding)?;
                 self.channels.entry(T::SERVICE).or_insert(c)
             }
         };
-        self.buf.clear();
-        serde_json::to_writer(&mut self.buf, &sample.record()).map_err(|e| MonitorError::Mcap {
-            detail: format!("encoding a {} sample: {e}", T::SERVICE),
-        })?;
+        records::encode(sample, self.encoding, &mut self.buf);
         channel.log_with_meta(
             &self.buf,
             PartialMetadata {

@@ -3,14 +3,13 @@
 
 use std::path::{Path, PathBuf};
 
-use serde::de::DeserializeOwned;
 use serde::Serialize;
 
 use crate::config_tap::CONFIG_ATTACHMENT;
 use crate::MonitorError;
 use records::{
-    EventRecord, FrameRecord, HealthRecord, HealthRow, LoopStatsRecord, ObserverRecord, Recorded,
-    StateRecord, TraceRow, TruthRecord,
+    Encoding, EventRecord, FrameRecord, HealthRecord, HealthRow, LoopStatsRecord, ObserverRecord,
+    Recorded, StateRecord, TraceRow, TruthRecord,
 };
 
 /// One channel of the file, from its summary section.
@@ -42,16 +41,75 @@ pub struct Recording {
     pub state_log_times: Vec<u64>,
     /// The daemon's configuration (its files as TOML, `settings::Sources`), when recorded.
     pub config: Option<String>,
-    /// Why [`read_partial`] stopped before the file's end; `None` for a whole file.
+    /// Why [`read_partial`] stopped before the file's end, and after which period; `None` for
+    /// a whole file.
     pub cut_short: Option<String>,
+    /// How its payloads are encoded; `None` when it holds none.
+    pub encoding: Option<Encoding>,
 }
 
-fn decode<T: DeserializeOwned>(path: &Path, topic: &str, data: &[u8]) -> Result<T, MonitorError> {
-    serde_json::from_slice(data).map_err(|e| MonitorError::Decode {
-        path: path.to_path_buf(),
-        topic: topic.to_string(),
-        detail: e.to_string(),
-    })
+/// The payload and encoding of a channel whose schema is `name` in `encoding` with text `data`:
+/// `None` for a schema of no payload (the decoded frames, a foreign channel); an error for one
+/// of ours whose CDR definition differs from this build's (a recording of another version).
+fn payload_of(
+    name: &str,
+    encoding: &str,
+    data: &[u8],
+) -> Result<Option<(Payload, Encoding)>, String> {
+    fn is<T: Recorded>(
+        name: &str,
+        encoding: &str,
+        data: &[u8],
+    ) -> Result<Option<Encoding>, String> {
+        if name == T::SCHEMA_NAME && encoding == Encoding::Json.schema_encoding() {
+            return Ok(Some(Encoding::Json));
+        }
+        if name == T::schema_name() && encoding == Encoding::Cdr.schema_encoding() {
+            if data != T::schema().as_bytes() {
+                return Err(format!(
+                    "schema {name} is not this version's definition (a recording of another \
+                     version of balanced: replay it with that version, or record again)"
+                ));
+            }
+            return Ok(Some(Encoding::Cdr));
+        }
+        Ok(None)
+    }
+    use ipc_types::*;
+    let found = [
+        (Payload::State, is::<StateSample>(name, encoding, data)?),
+        (
+            Payload::Observer,
+            is::<ObserverSample>(name, encoding, data)?,
+        ),
+        (
+            Payload::LoopStats,
+            is::<LoopStatsSample>(name, encoding, data)?,
+        ),
+        (Payload::Event, is::<EventSample>(name, encoding, data)?),
+        (Payload::Truth, is::<TruthSample>(name, encoding, data)?),
+        (Payload::Health, is::<HealthSample>(name, encoding, data)?),
+        (Payload::Frame, is::<FrameSample>(name, encoding, data)?),
+    ];
+    Ok(found.into_iter().find_map(|(p, e)| e.map(|e| (p, e))))
+}
+
+/// The recorded payloads, for [`read_partial_of`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Payload {
+    State,
+    Observer,
+    LoopStats,
+    Event,
+    Truth,
+    Health,
+    Frame,
+}
+
+/// When in the recording a message was logged, for errors: seconds from the first message.
+fn at(log_time: u64, first: Option<u64>) -> String {
+    let t0 = first.unwrap_or(log_time);
+    format!("{:.3} s", log_time.saturating_sub(t0) as f64 * 1e-9)
 }
 
 fn mcap_err(path: &Path, e: mcap::McapError) -> MonitorError {
@@ -100,11 +158,11 @@ pub fn read_partial(path: &Path) -> Result<Recording, MonitorError> {
     decode_stream(path, &buf, true, None)
 }
 
-/// [`read_partial`], decoding only the messages whose schema is one of `schemas` (the others
-/// are counted, not parsed).
-pub fn read_partial_of(path: &Path, schemas: &[&str]) -> Result<Recording, MonitorError> {
+/// [`read_partial`], decoding only the messages of `payloads` (the others are counted, not
+/// parsed).
+pub fn read_partial_of(path: &Path, payloads: &[Payload]) -> Result<Recording, MonitorError> {
     let buf = read_file(path)?;
-    decode_stream(path, &buf, true, Some(schemas))
+    decode_stream(path, &buf, true, Some(payloads))
 }
 
 fn read_file(path: &Path) -> Result<Vec<u8>, MonitorError> {
@@ -120,14 +178,21 @@ fn decode_stream(
     path: &Path,
     buf: &[u8],
     lenient: bool,
-    only: Option<&[&str]>,
+    only: Option<&[Payload]>,
 ) -> Result<Recording, MonitorError> {
     use mcap::records::Record;
     use std::collections::HashMap;
-    let mut schemas: HashMap<u16, (String, String)> = HashMap::new();
+    let mut schemas: HashMap<u16, (String, String, Vec<u8>)> = HashMap::new();
     let mut channels: HashMap<u16, ChannelInfo> = HashMap::new();
-    let mut schema_of: HashMap<u16, u16> = HashMap::new();
+    let mut payloads: HashMap<u16, (Payload, Encoding)> = HashMap::new();
+    // The first payload channel's encoding: a recording is written in one.
+    let mut encoding_of_file: Option<(Encoding, String)> = None;
+    let (mut first_log, mut last_log) = (None, None);
     let mut rec = Recording::default();
+    let read_err = |detail: String| MonitorError::Read {
+        path: path.to_path_buf(),
+        detail,
+    };
     let records = if lenient {
         mcap::read::ChunkFlattener::new_with_options(
             buf,
@@ -141,18 +206,51 @@ fn decode_stream(
         let record = match record {
             Ok(r) => r,
             Err(e) if lenient => {
-                rec.cut_short = Some(e.to_string());
+                let last = match (rec.states.last(), last_log) {
+                    (Some(s), Some(t)) => {
+                        format!(" after {} (period {})", at(t, first_log), s.seq)
+                    }
+                    (None, Some(t)) => format!(" after {}", at(t, first_log)),
+                    _ => " before its first message".to_string(),
+                };
+                rec.cut_short = Some(format!("{e}{last}"));
                 break;
             }
             Err(e) => return Err(mcap_err(path, e)),
         };
         match record {
-            Record::Schema { header, .. } => {
-                schemas.insert(header.id, (header.name, header.encoding));
+            Record::Schema { header, data } => {
+                schemas.insert(header.id, (header.name, header.encoding, data.into_owned()));
             }
             Record::Channel(c) => {
                 let schema = schemas.get(&c.schema_id);
-                schema_of.insert(c.id, c.schema_id);
+                if let Some((name, encoding, data)) = schema {
+                    let found = payload_of(name, encoding, data)
+                        .map_err(|e| read_err(format!("channel {}: {e}", c.topic)))?;
+                    if let Some((payload, encoding)) = found {
+                        if Encoding::from_message_encoding(&c.message_encoding) != Some(encoding) {
+                            return Err(read_err(format!(
+                                "channel {}: messages in {:?} with a {} schema",
+                                c.topic,
+                                c.message_encoding,
+                                encoding.schema_encoding()
+                            )));
+                        }
+                        match &encoding_of_file {
+                            Some((first, topic)) if *first != encoding => {
+                                return Err(read_err(format!(
+                                    "the recording mixes encodings: {topic} is {first}, {} is \
+                                     {encoding} (a recording is written in one; two files \
+                                     joined?)",
+                                    c.topic
+                                )))
+                            }
+                            Some(_) => {}
+                            None => encoding_of_file = Some((encoding, c.topic.clone())),
+                        }
+                        payloads.insert(c.id, (payload, encoding));
+                    }
+                }
                 channels.insert(
                     c.id,
                     ChannelInfo {
@@ -165,11 +263,8 @@ fn decode_stream(
                 );
             }
             Record::Attachment { header, data, .. } if header.name == CONFIG_ATTACHMENT => {
-                let text =
-                    String::from_utf8(data.into_owned()).map_err(|e| MonitorError::Read {
-                        path: path.to_path_buf(),
-                        detail: format!("{CONFIG_ATTACHMENT} is not UTF-8: {e}"),
-                    })?;
+                let text = String::from_utf8(data.into_owned())
+                    .map_err(|e| read_err(format!("{CONFIG_ATTACHMENT} is not UTF-8: {e}")))?;
                 rec.config = Some(text);
             }
             Record::Message { header, data } => {
@@ -177,45 +272,55 @@ fn decode_stream(
                     continue;
                 };
                 channel.messages += 1;
-                let Some(schema) = schema_of
-                    .get(&header.channel_id)
-                    .and_then(|id| schemas.get(id))
-                else {
+                first_log.get_or_insert(header.log_time);
+                last_log = Some(header.log_time);
+                let Some(&(payload, encoding)) = payloads.get(&header.channel_id) else {
                     continue;
                 };
-                let topic = channel.topic.as_str();
-                if only.is_some_and(|only| !only.contains(&schema.0.as_str())) {
+                if only.is_some_and(|only| !only.contains(&payload)) {
                     continue;
                 }
-                match schema.0.as_str() {
-                    n if n == ipc_types::StateSample::SCHEMA_NAME => {
-                        rec.states.push(decode(path, topic, &data)?);
+                let n = channel.messages;
+                let fail = |e: records::DecodeError| MonitorError::Decode {
+                    path: path.to_path_buf(),
+                    topic: channel.topic.clone(),
+                    detail: format!(
+                        "message {n} of the channel, logged at {}: {e}",
+                        at(header.log_time, first_log)
+                    ),
+                };
+                use ipc_types::*;
+                use records::decode;
+                match payload {
+                    Payload::State => {
+                        rec.states
+                            .push(decode::<StateSample>(encoding, &data).map_err(fail)?);
                         rec.state_log_times.push(header.log_time);
                     }
-                    n if n == ipc_types::ObserverSample::SCHEMA_NAME => {
-                        rec.observers.push(decode(path, topic, &data)?)
-                    }
-                    n if n == ipc_types::LoopStatsSample::SCHEMA_NAME => {
-                        rec.loop_stats.push(decode(path, topic, &data)?)
-                    }
-                    n if n == ipc_types::EventSample::SCHEMA_NAME => {
-                        rec.events.push(decode(path, topic, &data)?)
-                    }
-                    n if n == ipc_types::TruthSample::SCHEMA_NAME => {
-                        rec.truths.push(decode(path, topic, &data)?)
-                    }
-                    n if n == ipc_types::HealthSample::SCHEMA_NAME => {
-                        rec.health.push(decode(path, topic, &data)?)
-                    }
-                    n if n == ipc_types::FrameSample::SCHEMA_NAME => {
-                        rec.frames.push(decode(path, topic, &data)?)
-                    }
-                    _ => {}
+                    Payload::Observer => rec
+                        .observers
+                        .push(decode::<ObserverSample>(encoding, &data).map_err(fail)?),
+                    Payload::LoopStats => rec
+                        .loop_stats
+                        .push(decode::<LoopStatsSample>(encoding, &data).map_err(fail)?),
+                    Payload::Event => rec
+                        .events
+                        .push(decode::<EventSample>(encoding, &data).map_err(fail)?),
+                    Payload::Truth => rec
+                        .truths
+                        .push(decode::<TruthSample>(encoding, &data).map_err(fail)?),
+                    Payload::Health => rec
+                        .health
+                        .push(decode::<HealthSample>(encoding, &data).map_err(fail)?),
+                    Payload::Frame => rec
+                        .frames
+                        .push(decode::<FrameSample>(encoding, &data).map_err(fail)?),
                 }
             }
             _ => {}
         }
     }
+    rec.encoding = encoding_of_file.map(|(e, _)| e);
     rec.channels = channels.into_values().collect();
     rec.channels.sort_by(|a, b| a.topic.cmp(&b.topic));
     Ok(rec)

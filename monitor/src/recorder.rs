@@ -1,6 +1,6 @@
 //! `balanced-log`'s recorder: every service of one instance prefix to MCAP (one channel per
-//! service, the bus frames and the health included, JSON with a JSON schema), optionally to
-//! CSV ([`CsvJoin`]) and to the Foxglove WebSocket server.
+//! service, the bus frames and the health included; CDR with `ros2msg` schemas, or JSON with
+//! JSON schemas), optionally to CSV ([`CsvJoin`]) and to the Foxglove WebSocket server.
 //!
 //! Memory is bounded: the MCAP writer streams zstd-compressed chunks to the file, the CSV writer
 //! streams rows, and the only queue (state rows waiting for their observer sample) is capped.
@@ -27,7 +27,7 @@ pub use crate::csv_join::{Attached, CsvJoin};
 use crate::decoded::{DecodedFrameRecord, DECODED_SCHEMA, DECODED_SERVICE};
 use crate::tap::{client_node, Slot};
 use crate::MonitorError;
-use records::{schema_bytes, topic_name, Recorded};
+use records::{schema_bytes, topic_name, Encoding, Recorded};
 
 /// How often missing services are looked for again and dead nodes cleaned up.
 pub const RETRY_EVERY: Duration = Duration::from_secs(1);
@@ -43,6 +43,10 @@ pub struct RecordOptions {
     /// Sleep between two drains of the subscribers. The subscriber buffers hold 256 samples, so
     /// at 1 kHz this must stay well below 256 ms.
     pub poll: Duration,
+    /// How the messages are encoded.
+    pub encoding: Encoding,
+    /// Also write each frame decoded (`/P/frames/decoded`, JSON), beside the raw frames.
+    pub decoded_frames: bool,
 }
 
 /// Why recording ended.
@@ -83,12 +87,14 @@ struct Recorder<T: Recorded> {
     slot: Slot<T>,
     channel: Option<Arc<RawChannel>>,
     summary: ChannelSummary,
+    encoding: Encoding,
     buf: Vec<u8>,
 }
 
 impl<T: Recorded> Recorder<T> {
-    fn new(prefix: &str) -> Self {
+    fn new(prefix: &str, encoding: Encoding) -> Self {
         Self {
+            encoding,
             slot: Slot::default(),
             channel: None,
             summary: ChannelSummary {
@@ -114,6 +120,7 @@ impl<T: Recorded> Recorder<T> {
                 ctx,
                 &self.summary.topic,
                 &T::service_name(names),
+                self.encoding,
             )?);
         }
         Ok(true)
@@ -126,7 +133,7 @@ impl<T: Recorded> Recorder<T> {
         };
         let summary = &mut self.summary;
         let buf = &mut self.buf;
-        let mut failure = None;
+        let encoding = self.encoding;
         let n = tap.drain(|sample| {
             let seq = sample.seq();
             if let Some(last) = summary.last_seq {
@@ -137,53 +144,52 @@ impl<T: Recorded> Recorder<T> {
             summary.first_seq.get_or_insert(seq);
             summary.last_seq = Some(seq);
             summary.messages += 1;
-            buf.clear();
-            match serde_json::to_writer(&mut *buf, &sample.record()) {
-                Ok(()) => channel.log_with_meta(
-                    buf,
-                    PartialMetadata {
-                        log_time: Some(sample.t_ns()),
-                    },
-                ),
-                Err(e) => failure = Some(e),
-            }
+            records::encode(sample, encoding, buf);
+            channel.log_with_meta(
+                buf,
+                PartialMetadata {
+                    log_time: Some(sample.t_ns()),
+                },
+            );
             also(sample);
         })?;
         if n > 0 {
             // A sample proves a publisher, however briefly it lived.
             self.slot.seen_publisher = true;
         }
-        match failure {
-            Some(e) => Err(MonitorError::Mcap {
-                detail: format!("encoding a {} sample: {e}", T::SERVICE),
-            }),
-            None => Ok(n),
-        }
+        Ok(n)
     }
 }
 
-/// The MCAP / live channel of payload `T` on `topic`: JSON messages with the record's JSON
-/// schema, and the iceoryx2 service they came from as channel metadata.
+/// The MCAP / live channel of payload `T` on `topic` in `encoding`, with the iceoryx2 service
+/// its messages came from as channel metadata.
 pub fn record_channel<T: Recorded>(
     ctx: &Arc<Context>,
     topic: &str,
     service: &str,
+    encoding: Encoding,
 ) -> Result<Arc<RawChannel>, MonitorError> {
-    json_channel::<T::Record>(ctx, topic, T::SCHEMA_NAME, ("service", service))
+    let (name, schema_encoding, data) = records::schema_of::<T>(encoding);
+    channel(
+        ctx,
+        topic,
+        Schema::new(name, schema_encoding, data),
+        encoding.message_encoding(),
+        ("service", service),
+    )
 }
 
-/// A channel of JSON messages of record `R` with its JSON schema named `schema_name`, and one
-/// metadata entry.
-fn json_channel<R: schemars::JsonSchema>(
+/// A channel of `message_encoding` messages with `schema` and one metadata entry.
+fn channel(
     ctx: &Arc<Context>,
     topic: &str,
-    schema_name: &str,
+    schema: Schema,
+    message_encoding: &str,
     (key, value): (&str, &str),
 ) -> Result<Arc<RawChannel>, MonitorError> {
-    let schema = Schema::new(schema_name, "jsonschema", schema_bytes::<R>());
     ctx.channel_builder(topic.to_string())
         .schema(schema)
-        .message_encoding("json")
+        .message_encoding(message_encoding)
         .add_metadata(key, value)
         .build_raw()
         .map_err(|e| MonitorError::Mcap {
@@ -250,7 +256,7 @@ impl Recording {
             ),
             None => None,
         };
-        let prefix = opts.prefix.clone();
+        let (prefix, encoding) = (opts.prefix.clone(), opts.encoding);
         Ok(Self {
             opts,
             names,
@@ -259,13 +265,13 @@ impl Recording {
             mcap: Some(mcap),
             live,
             csv,
-            state: Recorder::new(&prefix),
-            observer: Recorder::new(&prefix),
-            loop_stats: Recorder::new(&prefix),
-            events: Recorder::new(&prefix),
-            truth: Recorder::new(&prefix),
-            health: Recorder::new(&prefix),
-            frames: Recorder::new(&prefix),
+            state: Recorder::new(&prefix, encoding),
+            observer: Recorder::new(&prefix, encoding),
+            loop_stats: Recorder::new(&prefix, encoding),
+            events: Recorder::new(&prefix, encoding),
+            truth: Recorder::new(&prefix, encoding),
+            health: Recorder::new(&prefix, encoding),
+            frames: Recorder::new(&prefix, encoding),
             decoded: None,
             decoded_buf: Vec::with_capacity(512),
             config: ConfigTap::default(),
@@ -301,11 +307,16 @@ impl Recording {
         }
         if self.frames.retry(node, names, ctx)? {
             attached.push(self.frames.summary.topic.clone());
-            if self.decoded.is_none() {
-                self.decoded = Some(json_channel::<DecodedFrameRecord>(
+            if self.decoded.is_none() && self.opts.decoded_frames {
+                self.decoded = Some(channel(
                     ctx,
                     &topic_name(names.prefix(), DECODED_SERVICE),
-                    DECODED_SCHEMA,
+                    Schema::new(
+                        DECODED_SCHEMA,
+                        "jsonschema",
+                        schema_bytes::<DecodedFrameRecord>(),
+                    ),
+                    "json",
                     ("decoded_from", &names.frames()),
                 )?);
             }

@@ -518,31 +518,76 @@ fn done_counts(line: &str) -> Vec<(String, u64)> {
 // ---------------------------------------------------------------------------------------------
 // Checks on a recording.
 
-/// Every channel of the recording has a JSON schema and the expected message count, the
-/// statistics agree with the messages read, log time is the sample's `t_ns`, and sequence
-/// numbers run without a gap from the first sample published.
-fn check_recording(path: &Path, prefix: &str, expected: &[(String, u64)]) {
+/// Every channel of the recording has its schema in `encoding` and the expected message count,
+/// the statistics agree with the messages read, log time is the sample's `t_ns`, and sequence
+/// numbers run without a gap from the first sample published; with `decoded`, every frame is
+/// also on the decoded channel, and without it there is no such channel.
+fn check_recording(
+    path: &Path,
+    prefix: &str,
+    expected: &[(String, u64)],
+    encoding: records::Encoding,
+    decoded: bool,
+) {
     let rec = monitor::readback::read(path).expect("the recording reads back");
+    assert_eq!(rec.encoding, Some(encoding));
     let topic = |service: &str| format!("/{prefix}/{service}");
-    let wanted = [
-        ("state", "balanced.StateSample.v2"),
-        ("observer", "balanced.ObserverSample.v1"),
-        ("loop_stats", "balanced.LoopStatsSample.v1"),
-        ("events", "balanced.EventSample.v1"),
-        ("sim/truth", "balanced.TruthSample.v1"),
-        ("frames", "balanced.FrameSample.v1"),
-        ("frames/decoded", "balanced.DecodedFrame.v1"),
+    let (json, cdr) = match encoding {
+        records::Encoding::Json => (true, false),
+        records::Encoding::Cdr => (false, true),
+    };
+    let mut wanted = vec![
+        (
+            "state",
+            "balanced.StateSample.v2",
+            "balanced_msgs/msg/StateSample",
+        ),
+        (
+            "observer",
+            "balanced.ObserverSample.v1",
+            "balanced_msgs/msg/ObserverSample",
+        ),
+        (
+            "loop_stats",
+            "balanced.LoopStatsSample.v1",
+            "balanced_msgs/msg/LoopStatsSample",
+        ),
+        (
+            "events",
+            "balanced.EventSample.v1",
+            "balanced_msgs/msg/EventSample",
+        ),
+        (
+            "sim/truth",
+            "balanced.TruthSample.v1",
+            "balanced_msgs/msg/TruthSample",
+        ),
+        (
+            "frames",
+            "balanced.FrameSample.v1",
+            "balanced_msgs/msg/FrameSample",
+        ),
     ];
+    if decoded {
+        wanted.push(("frames/decoded", "balanced.DecodedFrame.v1", ""));
+    }
     assert_eq!(rec.channels.len(), wanted.len(), "{:#?}", rec.channels);
-    for (service, schema) in wanted {
+    for (service, json_schema, cdr_schema) in wanted {
         let c = rec
             .channels
             .iter()
             .find(|c| c.topic == topic(service))
             .unwrap_or_else(|| panic!("no channel {service}: {:#?}", rec.channels));
-        assert_eq!(c.schema_name.as_deref(), Some(schema));
-        assert_eq!(c.schema_encoding.as_deref(), Some("jsonschema"));
-        assert_eq!(c.message_encoding, "json");
+        if json || service == "frames/decoded" {
+            assert_eq!(c.schema_name.as_deref(), Some(json_schema));
+            assert_eq!(c.schema_encoding.as_deref(), Some("jsonschema"));
+            assert_eq!(c.message_encoding, "json");
+        } else {
+            assert!(cdr);
+            assert_eq!(c.schema_name.as_deref(), Some(cdr_schema));
+            assert_eq!(c.schema_encoding.as_deref(), Some("ros2msg"));
+            assert_eq!(c.message_encoding, "cdr");
+        }
         let key = if service == "sim/truth" {
             "truth"
         } else {
@@ -552,14 +597,14 @@ fn check_recording(path: &Path, prefix: &str, expected: &[(String, u64)]) {
             assert_eq!(c.messages, *n, "{service}: statistics count");
         }
     }
-    // Every frame is also on the decoded channel.
-    let decoded = rec
+    // Every frame is also on the decoded channel, when asked for.
+    let decoded_channel = rec
         .channels
         .iter()
         .find(|c| c.topic == topic("frames/decoded"));
     assert_eq!(
-        decoded.map(|c| c.messages),
-        Some(rec.frames.len() as u64),
+        decoded_channel.map(|c| c.messages),
+        decoded.then_some(rec.frames.len() as u64),
         "{:#?}",
         rec.channels
     );
@@ -759,7 +804,17 @@ fn log_records_everything_until_sigint() {
     let dir = scratch("sigint");
     let out = dir.join("run.mcap");
     let csv = dir.join("run.csv");
-    let mut log = logger(&p, &out, &["--csv", csv.to_str().expect("utf-8")]);
+    let mut log = logger(
+        &p,
+        &out,
+        &[
+            "--csv",
+            csv.to_str().expect("utf-8"),
+            "--encoding",
+            "json",
+            "--decoded-frames",
+        ],
+    );
     log.wait_line("balanced-log: recording");
     let mut spec = FixtureSpec::new(&p);
     spec.count = 1000;
@@ -775,7 +830,7 @@ fn log_records_everything_until_sigint() {
     let expected = done_counts(&done);
     assert_eq!(expected[0], ("state".to_string(), 1000));
     assert_eq!(expected[5], ("frames".to_string(), 6000));
-    check_recording(&out, &p, &expected);
+    check_recording(&out, &p, &expected, records::Encoding::Json, true);
 
     // export-candump: every frame, in time order, as candump -L writes it.
     let dump = dir.join("run.log");
@@ -871,7 +926,7 @@ fn log_finishes_the_file_on_sigterm_mid_stream() {
     let (code, printed) = log.wait_exit();
     assert_eq!(code, Some(0), "{printed}");
     assert!(printed.contains("stopped (signal)"), "{printed}");
-    check_recording(&out, &p, &[]);
+    check_recording(&out, &p, &[], records::Encoding::Cdr, false);
     let rec = monitor::readback::read(&out).expect("read");
     assert!(rec.states.len() > 100, "only {} states", rec.states.len());
     assert_eq!(rec.events.len(), EVENTS.len());
@@ -896,7 +951,30 @@ fn log_stops_when_the_daemon_goes_and_plot_renders_it() {
     let (code, printed) = log.wait_exit();
     assert_eq!(code, Some(0), "{printed}");
     assert!(printed.contains("no publisher any more"), "{printed}");
-    check_recording(&out, &p, &done_counts(&done));
+    check_recording(&out, &p, &done_counts(&done), records::Encoding::Cdr, false);
+
+    // export-frames: every frame decoded by the DBC, one JSON line each, from the CDR file.
+    let export = Command::new(LOG)
+        .arg("export-frames")
+        .arg(&out)
+        .output()
+        .expect("export-frames");
+    assert!(
+        export.status.success(),
+        "{}",
+        String::from_utf8_lossy(&export.stderr)
+    );
+    let text = String::from_utf8(export.stdout).expect("utf-8");
+    let lines: Vec<&str> = text.lines().collect();
+    assert_eq!(lines.len() as u64, 600 * FRAMES_PER_PERIOD);
+    for (i, line) in lines.iter().enumerate() {
+        let (k, j) = (i as u64 / FRAMES_PER_PERIOD, i as u64 % FRAMES_PER_PERIOD);
+        let got: monitor::decoded::DecodedFrameRecord =
+            serde_json::from_str(line).expect("a decoded frame");
+        let mut want = monitor::decoded::DecodedFrameRecord::from(&frame(k, j, 0));
+        want.t_ns = got.t_ns;
+        assert_eq!(got, want, "line {i}");
+    }
 
     let figures = dir.join("figures");
     let plot = Command::new(LOG)
@@ -957,7 +1035,11 @@ fn log_serves_the_channels_live_over_the_foxglove_websocket_protocol() {
     let dir = scratch("live");
     let mut fx = fixture(&FixtureSpec::new(&p));
     fx.wait_line("fixture: publishing");
-    let mut log = logger(&p, &dir.join("run.mcap"), &["--live", "127.0.0.1:0"]);
+    let mut log = logger(
+        &p,
+        &dir.join("run.mcap"),
+        &["--live", "127.0.0.1:0", "--encoding", "json"],
+    );
     let line = log.wait_line("balanced-log: live: ws://");
     let url = line.trim_start_matches("balanced-log: live: ").to_string();
     assert!(url.starts_with("ws://127.0.0.1:"), "{url}");

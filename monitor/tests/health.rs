@@ -104,6 +104,8 @@ fn the_recorder_attaches_to_health_when_it_appears_and_records_every_sample() {
         live: None,
         duration: None,
         poll: Duration::from_millis(1),
+        encoding: records::Encoding::Cdr,
+        decoded_frames: false,
     })
     .expect("recording starts");
     assert_eq!(
@@ -163,10 +165,10 @@ fn the_recorder_attaches_to_health_when_it_appears_and_records_every_sample() {
         .expect("health channel");
     assert_eq!(
         info.schema_name.as_deref(),
-        Some("balanced.HealthSample.v1")
+        Some("balanced_msgs/msg/HealthSample")
     );
-    assert_eq!(info.schema_encoding.as_deref(), Some("jsonschema"));
-    assert_eq!(info.message_encoding, "json");
+    assert_eq!(info.schema_encoding.as_deref(), Some("ros2msg"));
+    assert_eq!(info.message_encoding, "cdr");
     assert_eq!(info.messages, N);
     let want: Vec<HealthRecord> = (0..N).map(|k| HealthRecord::from(&health(k))).collect();
     assert_eq!(rec.health, want);
@@ -229,7 +231,7 @@ fn the_monitor_shows_the_newest_health_sample() {
 /// Writes a log the way a recording is written: `states` state samples (1 kHz) and `healths`
 /// health samples.
 fn write_log(path: &Path, states: u64, healths: u64) -> Vec<HealthRecord> {
-    let mut out = McapOut::create(path, "balanced", 0).expect("create");
+    let mut out = McapOut::create(path, "balanced", 0, records::Encoding::Json).expect("create");
     for k in 0..states {
         out.write(&state(k)).expect("state");
     }

@@ -1,5 +1,7 @@
 //! One definition of every telemetry record and of the shapes that follow from it:
 //!
+//! - [`cdr`]: the compact form of each payload in a recording (ROS 2 CDR with its `ros2msg`
+//!   schema), the default encoding of `balanced-log`;
 //! - [`message`]: the JSON record of each iceoryx2 payload (MCAP, the Foxglove live view,
 //!   `balanced-monitor --json`), converted from the payload, with its JSON schema derived by
 //!   `schemars` from the same definition;
@@ -11,6 +13,7 @@
 //! The payloads themselves (`#[repr(C)]`, zero-copy) are `ipc_types`'; this crate is what a
 //! client makes of them.
 
+pub mod cdr;
 pub mod csv_row;
 pub mod frame;
 pub mod health;
@@ -28,6 +31,7 @@ use serde::{Deserialize, Serialize};
 /// One control period of a trace: what the offline simulator writes and a recording reads back into.
 pub use trace::TraceRow;
 
+pub use cdr::{CdrError, CdrMessage};
 pub use csv_row::CsvRow;
 pub use frame::{CandumpError, CandumpLine, FrameRecord};
 pub use health::{health_level_name, health_rows, DriveHealthRecord, HealthRecord, HealthRow};
@@ -37,8 +41,9 @@ pub use message::{
 };
 pub use trace::trace_rows;
 
-/// A payload that is recorded: its JSON record, its sequence number and its timestamp.
-pub trait Recorded: Topic {
+/// A payload that is recorded: its JSON record, its CDR message, its sequence number and its
+/// timestamp.
+pub trait Recorded: Topic + cdr::CdrMessage {
     type Record: Serialize + JsonSchema + for<'de> Deserialize<'de> + for<'a> From<&'a Self>;
     /// The short name of the service (`state`, `sim/truth`, …), also the last part of the topic.
     const SERVICE: &'static str;
@@ -105,6 +110,94 @@ recorded!(
     "frames",
     "balanced.FrameSample.v1"
 );
+
+/// How a recording's messages are encoded.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Encoding {
+    /// ROS 2 CDR with `ros2msg` schemas ([`cdr`]): compact, exact, the default.
+    #[default]
+    Cdr,
+    /// JSON with JSON schemas ([`message`]): readable as text, as recordings were first written.
+    Json,
+}
+
+impl Encoding {
+    /// The MCAP channel's `message_encoding`.
+    pub fn message_encoding(self) -> &'static str {
+        match self {
+            Encoding::Cdr => "cdr",
+            Encoding::Json => "json",
+        }
+    }
+
+    /// The MCAP schema's `encoding`.
+    pub fn schema_encoding(self) -> &'static str {
+        match self {
+            Encoding::Cdr => "ros2msg",
+            Encoding::Json => "jsonschema",
+        }
+    }
+
+    /// The encoding of a channel whose MCAP `message_encoding` is `name`.
+    pub fn from_message_encoding(name: &str) -> Option<Self> {
+        match name {
+            "cdr" => Some(Encoding::Cdr),
+            "json" => Some(Encoding::Json),
+            _ => None,
+        }
+    }
+}
+
+impl std::fmt::Display for Encoding {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.message_encoding())
+    }
+}
+
+/// The MCAP schema (name, encoding, data) of payload `T` in `encoding`.
+pub fn schema_of<T: Recorded>(encoding: Encoding) -> (String, &'static str, Vec<u8>) {
+    match encoding {
+        Encoding::Cdr => (
+            T::schema_name(),
+            encoding.schema_encoding(),
+            T::schema().into_bytes(),
+        ),
+        Encoding::Json => (
+            T::SCHEMA_NAME.to_string(),
+            encoding.schema_encoding(),
+            schema_bytes::<T::Record>(),
+        ),
+    }
+}
+
+/// Encodes one sample in `encoding` into `buf` (cleared first); allocates nothing once `buf`
+/// has grown to a message's size in CDR.
+pub fn encode<T: Recorded>(sample: &T, encoding: Encoding, buf: &mut Vec<u8>) {
+    buf.clear();
+    match encoding {
+        Encoding::Cdr => sample.to_cdr(buf),
+        // A record of numbers, strings and arrays always serialises.
+        Encoding::Json => serde_json::to_writer(&mut *buf, &sample.record()).unwrap_or_default(),
+    }
+}
+
+/// Why a recorded message does not decode.
+#[derive(Debug, thiserror::Error)]
+pub enum DecodeError {
+    #[error("CDR: {0}")]
+    Cdr(#[from] cdr::CdrError),
+    #[error("JSON: {0}")]
+    Json(#[from] serde_json::Error),
+}
+
+/// Decodes one recorded message of payload `T` into its record.
+pub fn decode<T: Recorded>(encoding: Encoding, data: &[u8]) -> Result<T::Record, DecodeError> {
+    Ok(match encoding {
+        Encoding::Cdr => T::from_cdr(data)?.record(),
+        Encoding::Json => serde_json::from_slice(data)?,
+    })
+}
 
 /// The MCAP / live topic of a service: `/{prefix}/{service}`, e.g. `/balanced/state`.
 pub fn topic_name(prefix: &str, service: &str) -> String {

@@ -35,6 +35,8 @@ pub struct Log {
     pub incomplete_tail: usize,
     /// Why the file ends early (the logger killed), when it does.
     pub cut_short: Option<String>,
+    /// How its messages are encoded (what a counterfactual's output is written in).
+    pub encoding: records::Encoding,
 }
 
 /// Why a recording cannot be replayed.
@@ -74,15 +76,14 @@ pub enum LogError {
 impl Log {
     /// Reads `path` (a finished recording or one cut short) and groups it into periods.
     pub fn read(path: &Path) -> Result<Self, LogError> {
-        use ipc_types::{EventSample, FrameSample, ObserverSample, StateSample};
-        use records::Recorded;
+        use readback::Payload;
         let rec = readback::read_partial_of(
             path,
             &[
-                StateSample::SCHEMA_NAME,
-                ObserverSample::SCHEMA_NAME,
-                EventSample::SCHEMA_NAME,
-                FrameSample::SCHEMA_NAME,
+                Payload::State,
+                Payload::Observer,
+                Payload::Event,
+                Payload::Frame,
             ],
         )?;
         Self::from_recording(path, rec)
@@ -194,6 +195,7 @@ impl Log {
             periods,
             incomplete_tail,
             cut_short: rec.cut_short,
+            encoding: rec.encoding.unwrap_or_default(),
         })
     }
 }

@@ -120,7 +120,7 @@ pub fn counterfactual(
 ) -> Result<Counterfactual, ReplayError> {
     let figure = out.figure;
     let mut replayer = Replayer::new(cfg);
-    let mut mcap = McapOut::create(out.mcap, &log.prefix, out.zstd_level)?;
+    let mut mcap = McapOut::create(out.mcap, &log.prefix, out.zstd_level, log.encoding)?;
     let start_ns = log.periods.first().map_or(0, |p| p.state.t_ns);
     mcap.attach_config(&cfg.sources.to_toml(), start_ns)?;
     let mut first_difference = None;

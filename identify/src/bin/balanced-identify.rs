@@ -6,7 +6,6 @@ use std::process::ExitCode;
 
 use clap::{Parser, ValueEnum};
 use identify::{identify, Anchor, AnchorKind, Identification, Known, Options, Sample};
-use records::Recorded;
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
 enum AnchorArg {
@@ -95,7 +94,7 @@ fn write(path: &Path, text: &str) -> Result<(), CliError> {
 
 /// The recording's state samples, Running flagged, time in seconds of CLOCK_MONOTONIC.
 fn samples(log: &Path) -> Result<Vec<Sample>, CliError> {
-    let rec = monitor::readback::read_partial_of(log, &[ipc_types::StateSample::SCHEMA_NAME])?;
+    let rec = monitor::readback::read_partial_of(log, &[monitor::readback::Payload::State])?;
     if let Some(why) = &rec.cut_short {
         eprintln!("{}: cut short ({why}); using what was read", log.display());
     }

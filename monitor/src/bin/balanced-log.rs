@@ -41,8 +41,21 @@ struct Cli {
     /// Sleep between two drains of the subscribers, ms (keep it well below 64 ms at 1 kHz).
     #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u64).range(1..=20))]
     poll_ms: u64,
+    /// How the messages are written: cdr (ROS 2 CDR with ros2msg schemas: compact, read by
+    /// Foxglove, PlotJuggler and python mcap-ros2-support) or json (JSON schemas: readable as text).
+    #[arg(long, value_enum, default_value_t = EncodingArg::Cdr)]
+    encoding: EncodingArg,
+    /// Also write every bus frame decoded (signals named by the DBC) as JSON on /P/frames/decoded.
+    #[arg(long)]
+    decoded_frames: bool,
     #[command(subcommand)]
     command: Option<Cmd>,
+}
+
+#[derive(clap::ValueEnum, Clone, Copy, Debug)]
+enum EncodingArg {
+    Cdr,
+    Json,
 }
 
 #[derive(Subcommand, Debug)]
@@ -62,6 +75,15 @@ enum Cmd {
         /// Interface name written on every line.
         #[arg(long, default_value = "can0")]
         iface: String,
+    },
+    /// Write a recording's bus frames decoded by the DBC (message, node, signals in physical
+    /// units) as JSON lines, one frame per line.
+    ExportFrames {
+        /// The MCAP file written by balanced-log.
+        file: PathBuf,
+        /// Where to write the lines (default: standard output).
+        #[arg(long)]
+        out: Option<PathBuf>,
     },
     /// Render the offline mode's figures from a recording, and its health figures when it has
     /// health samples.
@@ -85,6 +107,7 @@ fn main() -> ExitCode {
         Some(Cmd::ExportCandump { file, out, iface }) => {
             export_candump(file, out.as_deref(), iface)
         }
+        Some(Cmd::ExportFrames { file, out }) => export_frames(file, out.as_deref()),
         None => record(&cli),
     };
     match result {
@@ -134,6 +157,38 @@ fn export_candump(
                 .write_all(log.as_bytes())
                 .context("writing standard output")?;
         }
+    }
+    Ok(())
+}
+
+fn export_frames(file: &std::path::Path, out: Option<&std::path::Path>) -> Result<()> {
+    use std::io::Write;
+    let rec = readback::read_partial_of(file, &[readback::Payload::Frame])?;
+    if let Some(why) = &rec.cut_short {
+        eprintln!(
+            "balanced-log: {}: the recording ends early: {why}",
+            file.display()
+        );
+    }
+    let mut sink: Box<dyn Write> = match out {
+        Some(path) => Box::new(std::io::BufWriter::new(
+            std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?,
+        )),
+        None => Box::new(std::io::BufWriter::new(std::io::stdout().lock())),
+    };
+    for frame in &rec.frames {
+        let decoded =
+            monitor::decoded::DecodedFrameRecord::from(&ipc_types::FrameSample::from(frame));
+        serde_json::to_writer(&mut sink, &decoded).context("writing a decoded frame")?;
+        sink.write_all(b"\n").context("writing a decoded frame")?;
+    }
+    sink.flush().context("writing the decoded frames")?;
+    if let Some(path) = out {
+        eprintln!(
+            "balanced-log: {} frames decoded to {}",
+            rec.frames.len(),
+            path.display()
+        );
     }
     Ok(())
 }
@@ -221,6 +276,11 @@ fn record(cli: &Cli) -> Result<()> {
         live: cli.live,
         duration,
         poll: Duration::from_millis(cli.poll_ms),
+        encoding: match cli.encoding {
+            EncodingArg::Cdr => records::Encoding::Cdr,
+            EncodingArg::Json => records::Encoding::Json,
+        },
+        decoded_frames: cli.decoded_frames,
     };
     let recording = Recording::start(opts)?;
     eprintln!(
