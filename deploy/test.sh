@@ -37,6 +37,13 @@ if ! python3 -c "import cantools" >/dev/null 2>&1; then
     python3 -m pip install --quiet --disable-pip-version-check "cantools>=39"
 fi
 
+# mcap-ros2-support, the MCAP project's ROS 2 CDR decoder, reads the recordings back as a
+# third party (tests/tests/mcap_ros2.rs).
+if ! python3 -c "import mcap_ros2.decoder, zstandard" >/dev/null 2>&1; then
+    echo "== installing mcap-ros2-support (for the recording interoperability test)"
+    python3 -m pip install --quiet --disable-pip-version-check "mcap>=1.2" "mcap-ros2-support>=0.5" zstandard
+fi
+
 # openssl makes the test CA and certificates of the remote-view tests (deploy/tunnel/make-certs.sh).
 if ! command -v openssl >/dev/null 2>&1; then
     echo "== installing openssl (for the remote-view tests)"

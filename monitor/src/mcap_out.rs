@@ -13,7 +13,7 @@ use foxglove::{Context, McapAttachment, McapWriterHandle, PartialMetadata, RawCh
 use records::{topic_name, Encoding, Recorded};
 
 use crate::config_tap::{CONFIG_ATTACHMENT, CONFIG_MEDIA_TYPE};
-use crate::recorder::record_channel;
+use crate::recorder::{log_batch, record_channel};
 use crate::MonitorError;
 
 /// An MCAP file being written, one channel per payload type.
@@ -60,7 +60,13 @@ impl McapOut {
     }
 
     /// Writes one payload, logged at its own `t_ns`.
-    pub fn write<T: Recorded>(&mut self, sample: &T) -> Result<(), MonitorError> {
+    pub fn write<T: Recorded + Copy>(&mut self, sample: &T) -> Result<(), MonitorError> {
+        self.write_all(std::slice::from_ref(sample))
+    }
+
+    /// Writes payloads, each logged at its own `t_ns`; a batched payload in CDR as batches of
+    /// equal [`Recorded::batch_key`], each logged at its first sample's time.
+    pub fn write_all<T: Recorded + Copy>(&mut self, samples: &[T]) -> Result<(), MonitorError> {
         let channel = match self.channels.get(T::SERVICE) {
             Some(c) => c,
             None => {
@@ -69,13 +75,21 @@ impl McapOut {
                 self.channels.entry(T::SERVICE).or_insert(c)
             }
         };
-        records::encode(sample, self.encoding, &mut self.buf);
-        channel.log_with_meta(
-            &self.buf,
-            PartialMetadata {
-                log_time: Some(sample.t_ns()),
-            },
-        );
+        if records::batch_in::<T>(self.encoding) {
+            for batch in samples.chunk_by(|a, b| a.batch_key() == b.batch_key()) {
+                log_batch(channel, batch, &mut self.buf);
+            }
+            return Ok(());
+        }
+        for sample in samples {
+            records::encode(sample, self.encoding, &mut self.buf);
+            channel.log_with_meta(
+                &self.buf,
+                PartialMetadata {
+                    log_time: Some(sample.t_ns()),
+                },
+            );
+        }
         Ok(())
     }
 

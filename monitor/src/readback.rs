@@ -3,6 +3,7 @@
 
 use std::path::{Path, PathBuf};
 
+use ipc_types::FrameSample;
 use serde::Serialize;
 
 use crate::config_tap::CONFIG_ATTACHMENT;
@@ -35,8 +36,9 @@ pub struct Recording {
     /// The robot's health (battery, drive temperatures and telemetry), in the order recorded;
     /// empty when the daemon published none.
     pub health: Vec<HealthRecord>,
-    /// The bus frames the daemon received and sent, in the order recorded.
-    pub frames: Vec<FrameRecord>,
+    /// The bus frames the daemon received and sent, in the order recorded (as their payloads:
+    /// a replay hands them to the loop as they were; [`FrameRecord`] is their readable form).
+    pub frames: Vec<FrameSample>,
     /// Log time of each state message, ns (equal to its `t_ns`).
     pub state_log_times: Vec<u64>,
     /// The daemon's configuration (its files as TOML, `settings::Sources`), when recorded.
@@ -64,8 +66,9 @@ fn payload_of(
         if name == T::SCHEMA_NAME && encoding == Encoding::Json.schema_encoding() {
             return Ok(Some(Encoding::Json));
         }
-        if name == T::schema_name() && encoding == Encoding::Cdr.schema_encoding() {
-            if data != T::schema().as_bytes() {
+        let (cdr_name, _, cdr_schema) = records::schema_of::<T>(Encoding::Cdr);
+        if name == cdr_name && encoding == Encoding::Cdr.schema_encoding() {
+            if data != cdr_schema.as_slice() {
                 return Err(format!(
                     "schema {name} is not this version's definition (a recording of another \
                      version of balanced: replay it with that version, or record again)"
@@ -293,28 +296,29 @@ fn decode_stream(
                 use records::decode;
                 match payload {
                     Payload::State => {
-                        rec.states
-                            .push(decode::<StateSample>(encoding, &data).map_err(fail)?);
+                        decode::<StateSample>(encoding, &data, &mut rec.states).map_err(fail)?;
                         rec.state_log_times.push(header.log_time);
                     }
-                    Payload::Observer => rec
-                        .observers
-                        .push(decode::<ObserverSample>(encoding, &data).map_err(fail)?),
-                    Payload::LoopStats => rec
-                        .loop_stats
-                        .push(decode::<LoopStatsSample>(encoding, &data).map_err(fail)?),
-                    Payload::Event => rec
-                        .events
-                        .push(decode::<EventSample>(encoding, &data).map_err(fail)?),
-                    Payload::Truth => rec
-                        .truths
-                        .push(decode::<TruthSample>(encoding, &data).map_err(fail)?),
-                    Payload::Health => rec
-                        .health
-                        .push(decode::<HealthSample>(encoding, &data).map_err(fail)?),
-                    Payload::Frame => rec
-                        .frames
-                        .push(decode::<FrameSample>(encoding, &data).map_err(fail)?),
+                    Payload::Observer => {
+                        decode::<ObserverSample>(encoding, &data, &mut rec.observers)
+                            .map_err(fail)?
+                    }
+                    Payload::LoopStats => {
+                        decode::<LoopStatsSample>(encoding, &data, &mut rec.loop_stats)
+                            .map_err(fail)?
+                    }
+                    Payload::Event => {
+                        decode::<EventSample>(encoding, &data, &mut rec.events).map_err(fail)?
+                    }
+                    Payload::Truth => {
+                        decode::<TruthSample>(encoding, &data, &mut rec.truths).map_err(fail)?
+                    }
+                    Payload::Health => {
+                        decode::<HealthSample>(encoding, &data, &mut rec.health).map_err(fail)?
+                    }
+                    Payload::Frame => {
+                        records::decode_payloads(encoding, &data, &mut rec.frames).map_err(fail)?
+                    }
                 }
             }
             _ => {}
@@ -329,11 +333,11 @@ fn decode_stream(
 /// A recording's frames as a `candump -L` log on interface `iface`: one line per frame, each
 /// ending in a newline, in time order (frames of the same instant in their recorded order).
 pub fn candump(rec: &Recording, iface: &str) -> String {
-    let mut frames: Vec<&FrameRecord> = rec.frames.iter().collect();
+    let mut frames: Vec<&FrameSample> = rec.frames.iter().collect();
     frames.sort_by_key(|f| (f.t_ns, f.seq));
     let mut out = String::with_capacity(frames.len() * 48);
     for f in frames {
-        out.push_str(&f.candump_line(iface));
+        out.push_str(&FrameRecord::from(f).candump_line(iface));
         out.push('\n');
     }
     out

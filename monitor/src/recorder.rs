@@ -89,9 +89,11 @@ struct Recorder<T: Recorded> {
     summary: ChannelSummary,
     encoding: Encoding,
     buf: Vec<u8>,
+    /// Samples of the batch being gathered ([`records::batch_in`]).
+    pending: Vec<T>,
 }
 
-impl<T: Recorded> Recorder<T> {
+impl<T: Recorded + Copy> Recorder<T> {
     fn new(prefix: &str, encoding: Encoding) -> Self {
         Self {
             encoding,
@@ -102,6 +104,11 @@ impl<T: Recorded> Recorder<T> {
                 ..Default::default()
             },
             buf: Vec::with_capacity(1024),
+            pending: Vec::with_capacity(if records::batch_in::<T>(encoding) {
+                64
+            } else {
+                0
+            }),
         }
     }
 
@@ -134,6 +141,8 @@ impl<T: Recorded> Recorder<T> {
         let summary = &mut self.summary;
         let buf = &mut self.buf;
         let encoding = self.encoding;
+        let batched = records::batch_in::<T>(encoding);
+        let pending = &mut self.pending;
         let n = tap.drain(|sample| {
             let seq = sample.seq();
             if let Some(last) = summary.last_seq {
@@ -144,21 +153,49 @@ impl<T: Recorded> Recorder<T> {
             summary.first_seq.get_or_insert(seq);
             summary.last_seq = Some(seq);
             summary.messages += 1;
-            records::encode(sample, encoding, buf);
-            channel.log_with_meta(
-                buf,
-                PartialMetadata {
-                    log_time: Some(sample.t_ns()),
-                },
-            );
+            if batched {
+                if pending
+                    .first()
+                    .is_some_and(|first| first.batch_key() != sample.batch_key())
+                {
+                    log_batch(channel, pending, buf);
+                    pending.clear();
+                }
+                pending.push(*sample);
+            } else {
+                records::encode(sample, encoding, buf);
+                channel.log_with_meta(
+                    buf,
+                    PartialMetadata {
+                        log_time: Some(sample.t_ns()),
+                    },
+                );
+            }
             also(sample);
         })?;
+        // Nothing waits for the next drain: a period split between two drains is two batches.
+        log_batch(channel, pending, buf);
+        pending.clear();
         if n > 0 {
             // A sample proves a publisher, however briefly it lived.
             self.slot.seen_publisher = true;
         }
         Ok(n)
     }
+}
+
+/// Logs `samples` as one batch message at the first one's time; nothing when there are none.
+pub(crate) fn log_batch<T: Recorded>(channel: &RawChannel, samples: &[T], buf: &mut Vec<u8>) {
+    let Some(first) = samples.first() else {
+        return;
+    };
+    records::cdr::batch_to_cdr(samples, buf);
+    channel.log_with_meta(
+        buf,
+        PartialMetadata {
+            log_time: Some(first.t_ns()),
+        },
+    );
 }
 
 /// The MCAP / live channel of payload `T` on `topic` in `encoding`, with the iceoryx2 service

@@ -565,7 +565,8 @@ fn check_recording(
         (
             "frames",
             "balanced.FrameSample.v1",
-            "balanced_msgs/msg/FrameSample",
+            // In CDR one message holds a period's frames (two when a drain falls inside it).
+            "balanced_msgs/msg/FrameSampleBatch",
         ),
     ];
     if decoded {
@@ -593,8 +594,17 @@ fn check_recording(
         } else {
             service
         };
-        if let Some((_, n)) = expected.iter().find(|(k, _)| k == key) {
-            assert_eq!(c.messages, *n, "{service}: statistics count");
+        match expected.iter().find(|(k, _)| k == key) {
+            Some((_, n)) if cdr && key == "frames" => {
+                let periods = n / FRAMES_PER_PERIOD;
+                assert!(
+                    (periods..=*n).contains(&c.messages),
+                    "{service}: {} batches for {periods} periods",
+                    c.messages
+                );
+            }
+            Some((_, n)) => assert_eq!(c.messages, *n, "{service}: statistics count"),
+            None => {}
         }
     }
     // Every frame is also on the decoded channel, when asked for.

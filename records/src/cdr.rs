@@ -251,6 +251,56 @@ pub trait CdrMessage: CdrField {
     }
 }
 
+/// A batch of one payload's samples in one message, `balanced_msgs/msg/NAMEBatch` (`NAME[]
+/// samples`): what a channel carries when one message per sample would cost more in MCAP
+/// framing and index than the sample itself (the bus frames, a handful per period).
+pub fn batch_schema_name<T: CdrMessage>() -> String {
+    format!("{PACKAGE}/msg/{}Batch", T::NAME)
+}
+
+/// The `ros2msg` schema of [`batch_schema_name`]: the sequence, then the sample's definitions.
+pub fn batch_schema<T: CdrMessage>() -> String {
+    format!(
+        "{}[] samples\n{}\nMSG: {PACKAGE}/{}\n{}",
+        T::NAME,
+        "=".repeat(80),
+        T::NAME,
+        T::schema()
+    )
+}
+
+/// The batch message of `samples`, into `buf` (cleared first).
+pub fn batch_to_cdr<T: CdrMessage>(samples: &[T], buf: &mut Vec<u8>) {
+    let mut w = CdrWriter::begin(buf);
+    // A batch is one period's frames, far fewer than 2^32.
+    (samples.len() as u32).write(&mut w);
+    for sample in samples {
+        sample.write(&mut w);
+    }
+}
+
+/// Decodes one whole batch message, appending its samples to `out`.
+pub fn batch_from_cdr<T: CdrMessage>(message: &[u8], out: &mut Vec<T>) -> Result<(), CdrError> {
+    let mut r = CdrReader::new(message)?;
+    r.field = "samples";
+    let count = u32::read(&mut r)? as usize;
+    // Every sample takes at least a byte: a count beyond the message is a damaged one, refused
+    // before anything is reserved for it.
+    if count > r.data.len() - r.at {
+        return Err(CdrError::Truncated {
+            field: "samples",
+            need: count,
+            at: r.at + 4,
+            len: r.data.len() + 4,
+        });
+    }
+    out.reserve(count);
+    for _ in 0..count {
+        out.push(T::read(&mut r)?);
+    }
+    r.finish()
+}
+
 /// The type of a field, from a value of it.
 fn msg_type_of<T: CdrField>(_: &T) -> String {
     T::msg_type()

@@ -49,19 +49,31 @@ pub trait Recorded: Topic + cdr::CdrMessage {
     const SERVICE: &'static str;
     /// The JSON-schema title, also the MCAP schema name.
     const SCHEMA_NAME: &'static str;
+    /// In CDR, samples go in batches ([`cdr::batch_schema`]) of equal [`Recorded::batch_key`].
+    const BATCHED: bool = false;
     fn seq(&self) -> u64;
     fn t_ns(&self) -> u64;
+    /// Samples of one batch share this key (a frame's control period).
+    fn batch_key(&self) -> u64 {
+        self.seq()
+    }
     fn record(&self) -> Self::Record {
         Self::Record::from(self)
     }
 }
 
 macro_rules! recorded {
-    ($t:ty, $r:ty, $service:literal, $schema:literal) => {
+    ($t:ty, $r:ty, $service:literal, $schema:literal $(, batched by $key:ident)?) => {
         impl Recorded for $t {
             type Record = $r;
             const SERVICE: &'static str = $service;
             const SCHEMA_NAME: &'static str = $schema;
+            $(
+                const BATCHED: bool = true;
+                fn batch_key(&self) -> u64 {
+                    self.$key
+                }
+            )?
             fn seq(&self) -> u64 {
                 self.seq
             }
@@ -108,7 +120,8 @@ recorded!(
     FrameSample,
     FrameRecord,
     "frames",
-    "balanced.FrameSample.v1"
+    "balanced.FrameSample.v1",
+    batched by period
 );
 
 /// How a recording's messages are encoded.
@@ -158,6 +171,11 @@ impl std::fmt::Display for Encoding {
 /// The MCAP schema (name, encoding, data) of payload `T` in `encoding`.
 pub fn schema_of<T: Recorded>(encoding: Encoding) -> (String, &'static str, Vec<u8>) {
     match encoding {
+        Encoding::Cdr if T::BATCHED => (
+            cdr::batch_schema_name::<T>(),
+            encoding.schema_encoding(),
+            cdr::batch_schema::<T>().into_bytes(),
+        ),
         Encoding::Cdr => (
             T::schema_name(),
             encoding.schema_encoding(),
@@ -171,15 +189,23 @@ pub fn schema_of<T: Recorded>(encoding: Encoding) -> (String, &'static str, Vec<
     }
 }
 
-/// Encodes one sample in `encoding` into `buf` (cleared first); allocates nothing once `buf`
-/// has grown to a message's size in CDR.
+/// Encodes one sample as a message in `encoding` into `buf` (cleared first); a
+/// [`Recorded::BATCHED`] payload in CDR as a batch of one (see [`batch_in`]). Allocates
+/// nothing once `buf` has grown to a message's size in CDR.
 pub fn encode<T: Recorded>(sample: &T, encoding: Encoding, buf: &mut Vec<u8>) {
     buf.clear();
     match encoding {
+        Encoding::Cdr if T::BATCHED => cdr::batch_to_cdr(std::slice::from_ref(sample), buf),
         Encoding::Cdr => sample.to_cdr(buf),
         // A record of numbers, strings and arrays always serialises.
         Encoding::Json => serde_json::to_writer(&mut *buf, &sample.record()).unwrap_or_default(),
     }
+}
+
+/// True when payload `T`'s samples go in batches in `encoding`: then one message holds the
+/// samples of one [`Recorded::batch_key`], encoded by [`cdr::batch_to_cdr`].
+pub fn batch_in<T: Recorded>(encoding: Encoding) -> bool {
+    T::BATCHED && encoding == Encoding::Cdr
 }
 
 /// Why a recorded message does not decode.
@@ -191,12 +217,41 @@ pub enum DecodeError {
     Json(#[from] serde_json::Error),
 }
 
-/// Decodes one recorded message of payload `T` into its record.
-pub fn decode<T: Recorded>(encoding: Encoding, data: &[u8]) -> Result<T::Record, DecodeError> {
-    Ok(match encoding {
-        Encoding::Cdr => T::from_cdr(data)?.record(),
-        Encoding::Json => serde_json::from_slice(data)?,
-    })
+/// Decodes one recorded message of payload `T` into its payloads, appended to `out` (a batch
+/// holds several).
+pub fn decode_payloads<T: Recorded + Copy>(
+    encoding: Encoding,
+    data: &[u8],
+    out: &mut Vec<T>,
+) -> Result<(), DecodeError>
+where
+    for<'a> T: From<&'a T::Record>,
+{
+    match encoding {
+        Encoding::Cdr if T::BATCHED => cdr::batch_from_cdr(data, out)?,
+        Encoding::Cdr => out.push(T::from_cdr(data)?),
+        Encoding::Json => out.push(T::from(&serde_json::from_slice::<T::Record>(data)?)),
+    }
+    Ok(())
+}
+
+/// Decodes one recorded message of payload `T` into its records, appended to `out` (a batch
+/// holds several).
+pub fn decode<T: Recorded>(
+    encoding: Encoding,
+    data: &[u8],
+    out: &mut Vec<T::Record>,
+) -> Result<(), DecodeError> {
+    match encoding {
+        Encoding::Cdr if T::BATCHED => {
+            let mut samples: Vec<T> = Vec::new();
+            cdr::batch_from_cdr(data, &mut samples)?;
+            out.extend(samples.iter().map(T::record));
+        }
+        Encoding::Cdr => out.push(T::from_cdr(data)?.record()),
+        Encoding::Json => out.push(serde_json::from_slice(data)?),
+    }
+    Ok(())
 }
 
 /// The MCAP / live topic of a service: `/{prefix}/{service}`, e.g. `/balanced/state`.

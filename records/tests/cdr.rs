@@ -363,3 +363,65 @@ fn encoding_into_a_grown_buffer_allocates_nothing() {
     }
     assert_eq!((buf.capacity(), buf.as_ptr()), (cap, ptr));
 }
+
+/// The frames go one batch per period: a `uint32` count, then each frame aligned as a
+/// `FrameSample` (to 8 after the count), with its definition in the batch's schema.
+#[test]
+fn a_frame_batch_is_pinned_and_reads_back_whole() {
+    use records::cdr::{batch_from_cdr, batch_schema, batch_schema_name, batch_to_cdr};
+    let mut second = frame();
+    second.seq += 1;
+    second.direction = 0;
+    let mut buf = Vec::new();
+    batch_to_cdr(&[frame(), second], &mut buf);
+    let mut one = Vec::new();
+    frame().to_cdr(&mut one);
+    assert_eq!(&buf[..4], &CDR_LE);
+    assert_eq!(&buf[4..8], &[2, 0, 0, 0], "the count");
+    assert_eq!(&buf[8..12], &[0; 4], "padding to the first frame's u64");
+    assert_eq!(
+        &buf[12..52],
+        &one[4..],
+        "each frame as its own message's body"
+    );
+    assert_eq!(buf.len(), 12 + 2 * 40);
+    let mut back = Vec::new();
+    batch_from_cdr::<FrameSample>(&buf, &mut back).expect("decodes");
+    assert_eq!(back, vec![frame(), second]);
+
+    assert_eq!(
+        batch_schema_name::<FrameSample>(),
+        "balanced_msgs/msg/FrameSampleBatch"
+    );
+    let schema = batch_schema::<FrameSample>();
+    assert!(schema.starts_with(&format!(
+        "FrameSample[] samples\n{}\nMSG: balanced_msgs/FrameSample\nuint64 seq\n",
+        "=".repeat(80)
+    )));
+    assert_eq!(
+        records::schema_of::<FrameSample>(records::Encoding::Cdr).2,
+        schema.into_bytes()
+    );
+
+    // A count beyond the message, and a batch cut in a frame, are refused before reading on.
+    let mut huge = buf.clone();
+    huge[4..8].copy_from_slice(&u32::MAX.to_le_bytes());
+    let err = batch_from_cdr::<FrameSample>(&huge, &mut back).unwrap_err();
+    assert!(
+        matches!(
+            err,
+            CdrError::Truncated {
+                field: "samples",
+                ..
+            }
+        ),
+        "{err}"
+    );
+    for len in 0..buf.len() {
+        let mut out = Vec::new();
+        assert!(
+            batch_from_cdr::<FrameSample>(&buf[..len], &mut out).is_err(),
+            "{len} bytes"
+        );
+    }
+}

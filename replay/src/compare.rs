@@ -115,10 +115,12 @@ pub fn period(recorded: &Period, replayed: &PeriodOutput) -> Option<Difference> 
             .frames
             .iter()
             .zip(&replayed.frames)
-            .all(|(a, b)| FrameSample::from(a) == *b);
+            .all(|(a, b)| a == b);
     if !same_frames {
-        let frames: Vec<FrameRecord> = replayed.frames.iter().map(FrameRecord::from).collect();
-        if let Some(d) = records(seq, "frame", &recorded.frames, &frames) {
+        let as_records = |f: &[FrameSample]| f.iter().map(FrameRecord::from).collect::<Vec<_>>();
+        let (recorded_frames, frames) =
+            (as_records(&recorded.frames), as_records(&replayed.frames));
+        if let Some(d) = records(seq, "frame", &recorded_frames, &frames) {
             return Some(d);
         }
     }

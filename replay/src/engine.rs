@@ -151,7 +151,7 @@ impl Replayer {
     /// is not a CAN frame is handed as nothing (and shows as a difference).
     pub fn step(&mut self, period: &Period) -> &PeriodOutput {
         let state = StateSample::from(&period.state);
-        let frames: Vec<FrameSample> = period.frames.iter().map(FrameSample::from).collect();
+        let frames = &period.frames;
         let rx = |f: &&FrameSample| f.direction == FrameDirection::Rx.code();
 
         // The cycle reads the clock at its start, once per frame taken, once per frame

@@ -4,9 +4,10 @@
 
 use std::path::{Path, PathBuf};
 
+use ipc_types::FrameSample;
 use monitor::readback::{self, Recording};
 use monitor::MonitorError;
-use records::{EventRecord, FrameRecord, ObserverRecord, StateRecord};
+use records::{EventRecord, ObserverRecord, StateRecord};
 use settings::{ConfigError, Sources};
 use thiserror::Error;
 
@@ -16,7 +17,7 @@ pub struct Period {
     pub state: StateRecord,
     pub observer: Option<ObserverRecord>,
     /// Every frame the loop took off the bus or wrote in this period, in the order it did.
-    pub frames: Vec<FrameRecord>,
+    pub frames: Vec<FrameSample>,
     /// The transitions of this period.
     pub events: Vec<EventRecord>,
 }

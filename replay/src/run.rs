@@ -131,9 +131,7 @@ pub fn counterfactual(
         if first_difference.is_none() {
             first_difference = compare::period(period, out);
         }
-        for f in &out.frames {
-            mcap.write(f)?;
-        }
+        mcap.write_all(&out.frames)?;
         for s in &out.states {
             mcap.write(s)?;
             let both_control = s.mode == period.state.mode;

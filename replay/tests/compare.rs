@@ -2,7 +2,7 @@
 //! field named.
 
 use ipc_types::{FrameDirection, FrameSample, ObserverSample, StateSample};
-use records::{FrameRecord, ObserverRecord, StateRecord};
+use records::{ObserverRecord, StateRecord};
 use replay::compare;
 use replay::{Period, PeriodOutput};
 
@@ -38,7 +38,7 @@ fn recorded(s: &StateSample, frames: &[FrameSample]) -> Period {
             t_ns: s.t_ns,
             ..Default::default()
         })),
-        frames: frames.iter().map(FrameRecord::from).collect(),
+        frames: frames.to_vec(),
         events: Vec::new(),
     }
 }

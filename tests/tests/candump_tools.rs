@@ -46,10 +46,11 @@ fn can_utils_and_cantools_read_the_exported_candump_log() {
         "cantools (PyPI, installed by deploy/test.sh): {}",
         String::from_utf8_lossy(&out.stderr)
     );
+    let tx = ipc_types::FrameDirection::Tx.code();
     let torques = rec
         .frames
         .iter()
-        .filter(|f| f.direction_name == "Tx" && (f.id == 0x00E || f.id == 0x02E))
+        .filter(|f| f.direction == tx && (f.id == 0x00E || f.id == 0x02E))
         .count();
     assert!(torques > 1000, "{torques} torque frames");
     let named = decoded.matches("Right_Set_Input_Torque(").count()

@@ -63,13 +63,20 @@ fn the_log_holds_every_frame_sent_and_received_and_exports_them_as_candump() {
         .iter()
         .find(|c| c.topic == format!("/{name}/frames"))
         .unwrap_or_else(|| panic!("no frames channel: {:#?}", log.channels));
+    // Recorded in CDR, one message per period's frames (two when a drain falls inside it).
     assert_eq!(
         channel.schema_name.as_deref(),
-        Some("balanced.FrameSample.v1")
+        Some("balanced_msgs/msg/FrameSampleBatch")
     );
-    let frames = &log.frames;
+    let frames: Vec<FrameRecord> = log.frames.iter().map(FrameRecord::from).collect();
+    let frames = &frames;
     assert!(frames.len() > 5000, "{} frames", frames.len());
-    assert_eq!(channel.messages, frames.len() as u64);
+    let periods = frames.last().unwrap().period - frames[0].period + 1;
+    assert!(
+        (periods..frames.len() as u64).contains(&channel.messages),
+        "{} messages for {periods} periods",
+        channel.messages
+    );
     assert!(
         frames.windows(2).all(|w| w[1].seq == w[0].seq + 1),
         "no frame lost between the loop and the file"

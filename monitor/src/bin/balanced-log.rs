@@ -177,8 +177,7 @@ fn export_frames(file: &std::path::Path, out: Option<&std::path::Path>) -> Resul
         None => Box::new(std::io::BufWriter::new(std::io::stdout().lock())),
     };
     for frame in &rec.frames {
-        let decoded =
-            monitor::decoded::DecodedFrameRecord::from(&ipc_types::FrameSample::from(frame));
+        let decoded = monitor::decoded::DecodedFrameRecord::from(frame);
         serde_json::to_writer(&mut sink, &decoded).context("writing a decoded frame")?;
         sink.write_all(b"\n").context("writing a decoded frame")?;
     }
