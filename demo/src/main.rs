@@ -43,6 +43,9 @@ struct Cli {
     /// Folder with paper.toml, sim.toml and robot.toml (default: the source tree's deploy/config).
     #[arg(long)]
     config_dir: Option<PathBuf>,
+    /// How the log is encoded: cdr (compact, ROS 2 CDR) or json (balanced-log --encoding).
+    #[arg(long, default_value = "cdr", value_parser = ["cdr", "json"])]
+    log_encoding: String,
 }
 
 /// How long each process has to come up (and the daemon to reach Running once armed).
@@ -256,6 +259,8 @@ fn run(args: Cli) -> Result<()> {
             &prefix,
             "--csv",
             path_str(&out.join("demo.csv"))?,
+            "--encoding",
+            &args.log_encoding,
         ],
         out.join("log.log"),
     )?;

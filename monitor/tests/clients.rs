@@ -646,7 +646,7 @@ fn check_recording(
     for f in &rec.frames {
         let k = f.period;
         let j = f.seq - FRAMES_PER_PERIOD * k;
-        assert_eq!(*f, records::FrameRecord::from(&frame(k, j, f.t_ns - j)));
+        assert_eq!(*f, frame(k, j, f.t_ns - j));
     }
     for (s, log_time) in rec.states.iter().zip(&rec.state_log_times) {
         assert_eq!(s.t_ns, *log_time);

@@ -219,13 +219,13 @@ pub enum DecodeError {
 
 /// Decodes one recorded message of payload `T` into its payloads, appended to `out` (a batch
 /// holds several).
-pub fn decode_payloads<T: Recorded + Copy>(
+pub fn decode_payloads<T>(
     encoding: Encoding,
     data: &[u8],
     out: &mut Vec<T>,
 ) -> Result<(), DecodeError>
 where
-    for<'a> T: From<&'a T::Record>,
+    T: Recorded + Copy + for<'a> From<&'a T::Record>,
 {
     match encoding {
         Encoding::Cdr if T::BATCHED => cdr::batch_from_cdr(data, out)?,

@@ -193,7 +193,18 @@ fn export_frames(file: &std::path::Path, out: Option<&std::path::Path>) -> Resul
 }
 
 fn info(file: &std::path::Path) -> Result<()> {
-    let rec = readback::read(file)?;
+    // A recording cut short (the logger killed, the disk full) is shown up to where it ends.
+    let (rec, unfinished) = match readback::read(file) {
+        Ok(rec) => (rec, None),
+        Err(e) => match readback::read_partial(file) {
+            Ok(rec) => (rec, Some(e)),
+            Err(_) => return Err(e.into()),
+        },
+    };
+    if let Some(e) = unfinished {
+        let why = rec.cut_short.clone().unwrap_or_else(|| e.to_string());
+        println!("{}: the recording ends early: {why}", file.display());
+    }
     let range = |seqs: Vec<u64>| match (seqs.iter().min(), seqs.iter().max()) {
         (Some(a), Some(b)) => format!("seq {a}..={b}, {} missing", (b - a + 1) - seqs.len() as u64),
         _ => String::new(),
