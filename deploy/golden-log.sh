@@ -4,12 +4,13 @@
 # daemon's first period, packed by balanced-replay (the same channels without the simulator's
 # ground truth and the loop statistics, zstd level 19) once it has replayed the recording bit
 # for bit. Run it when a change to the controller's output is meant, and say so in the commit.
+# It stays in JSON, the first encoding of recordings, so that it also proves those replay.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build --release --locked --workspace --bins
 dir=$(mktemp -d)
 trap 'rm -rf "$dir"' EXIT
-target/release/balanced-demo --case line --seconds 1 --out "$dir"
+target/release/balanced-demo --case line --seconds 1 --out "$dir" --log-encoding json
 target/release/balanced-replay "$dir/demo-line.mcap"
 target/release/balanced-replay "$dir/demo-line.mcap" --out "$dir/packed.mcap" \
     --figure "$dir/packed.png" --zstd-level 19

@@ -3,6 +3,9 @@
 # Installs nothing the machine lacks silently: what the tests need is installed here.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+# Each stage's heading says when it started, from the script's start: where the time goes.
+stage() { printf '== %s  [%dm%02ds]\n' "$1" $((SECONDS / 60)) $((SECONDS % 60)); }
+trap 'stage "done (exit $?)"' EXIT
 
 # rustfmt and clippy come with the toolchain; add them where a minimal toolchain lacks them.
 if ! cargo fmt --version >/dev/null 2>&1 || ! cargo clippy --version >/dev/null 2>&1; then
@@ -62,27 +65,27 @@ if ! command -v nsenter >/dev/null 2>&1 || ! command -v unshare >/dev/null 2>&1 
 fi
 bash deploy/ros/install-peers.sh
 
-echo "== cargo fmt --check"
+stage "cargo fmt --check"
 cargo fmt --all -- --check
 
-echo "== cargo clippy"
+stage "cargo clippy"
 cargo clippy --workspace --all-targets --release --locked -- -D warnings
 
-echo "== architecture (crate graph, workspace manifests, file sizes, cargo doc)"
+stage "architecture (crate graph, workspace manifests, file sizes, cargo doc)"
 bash deploy/check-architecture.sh
 
-echo "== cargo build (every binary: the end-to-end tests run other packages' programs)"
+stage "cargo build (every binary: the end-to-end tests run other packages' programs)"
 # cargo test builds only the binaries of the packages that have tests of their own.
 cargo build --workspace --release --locked --bins
 
-echo "== Debian package and source install (deploy/package-test.sh)"
+stage "Debian package and source install (deploy/package-test.sh)"
 bash deploy/package-test.sh
 
-echo "== cargo test"
+stage "cargo test"
 cargo test --workspace --release --locked
 
-echo "== vcan tests (SocketCAN; natively or in a throwaway VM)"
+stage "vcan tests (SocketCAN; natively or in a throwaway VM)"
 bash deploy/vcan/run-tests.sh
 
-echo "== the package under a real systemd (systemd as PID 1 in a throwaway VM, vcan can0)"
+stage "the package under a real systemd (systemd as PID 1 in a throwaway VM, vcan can0)"
 bash deploy/systemd-vm/package-test.sh
