@@ -2,7 +2,7 @@
 //! its 4-byte encapsulation header) with a `ros2msg` schema, the encoding Foxglove, PlotJuggler
 //! and python `mcap-ros2-support` decode without ROS installed.
 //!
-//! One list per payload ([`cdr_struct!`]) gives its fields in order; from it come the encoder,
+//! One list per payload (`cdr_struct!`) gives its fields in order; from it come the encoder,
 //! the decoder (a struct literal, so a field added to the payload and not here fails to
 //! compile) and the message definition, each field's type taken from the payload's own field
 //! type ([`CdrField::msg_type`]). Encoding a sample into a reused buffer allocates nothing.
