@@ -71,10 +71,15 @@ fn the_log_holds_every_frame_sent_and_received_and_exports_them_as_candump() {
     let frames: Vec<FrameRecord> = log.frames.iter().map(FrameRecord::from).collect();
     let frames = &frames;
     assert!(frames.len() > 5000, "{} frames", frames.len());
-    let periods = frames.last().unwrap().period - frames[0].period + 1;
+    // A period without a frame (the drives not answering yet) has no message.
+    let periods = frames
+        .iter()
+        .map(|f| f.period)
+        .collect::<std::collections::HashSet<_>>()
+        .len() as u64;
     assert!(
-        (periods..frames.len() as u64).contains(&channel.messages),
-        "{} messages for {periods} periods",
+        (periods..=frames.len() as u64).contains(&channel.messages),
+        "{} messages for {periods} periods with frames",
         channel.messages
     );
     assert!(

@@ -232,7 +232,12 @@ fn info(file: &std::path::Path) -> Result<()> {
         ),
         (
             "FrameSample",
-            range(rec.frames.iter().map(|s| s.seq).collect()),
+            // In CDR a message holds a period's frames: say how many frames that is.
+            format!(
+                "{} frames, {}",
+                rec.frames.len(),
+                range(rec.frames.iter().map(|s| s.seq).collect())
+            ),
         ),
         (
             "HealthSample",
