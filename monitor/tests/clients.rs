@@ -1036,20 +1036,33 @@ fn plot_refuses_what_is_not_a_finished_recording() {
 /// with its JSON schema and receives the same JSON messages that go to the file.
 #[test]
 fn log_serves_the_channels_live_over_the_foxglove_websocket_protocol() {
+    live_view(records::Encoding::Json);
+}
+
+/// The same in CDR, the default: the channels advertised with their `ros2msg` definitions and
+/// the messages in CDR.
+#[test]
+fn log_serves_cdr_live_by_default() {
+    live_view(records::Encoding::Cdr);
+}
+
+fn live_view(encoding: records::Encoding) {
+    use records::CdrMessage;
     use tungstenite::client::IntoClientRequest;
     use tungstenite::http::HeaderValue;
     use tungstenite::stream::MaybeTlsStream;
     use tungstenite::Message;
 
-    let p = prefix("live");
-    let dir = scratch("live");
+    let name = format!("live{encoding}");
+    let p = prefix(&name);
+    let dir = scratch(&name);
     let mut fx = fixture(&FixtureSpec::new(&p));
     fx.wait_line("fixture: publishing");
-    let mut log = logger(
-        &p,
-        &dir.join("run.mcap"),
-        &["--live", "127.0.0.1:0", "--encoding", "json"],
-    );
+    let mut args = vec!["--live", "127.0.0.1:0"];
+    if encoding == records::Encoding::Json {
+        args.extend(["--encoding", "json"]);
+    }
+    let mut log = logger(&p, &dir.join("run.mcap"), &args);
     let line = log.wait_line("balanced-log: live: ws://");
     let url = line.trim_start_matches("balanced-log: live: ").to_string();
     assert!(url.starts_with("ws://127.0.0.1:"), "{url}");
@@ -1087,12 +1100,19 @@ fn log_serves_the_channels_live_over_the_foxglove_websocket_protocol() {
         .iter()
         .find(|c| c["topic"] == format!("/{p}/state").as_str())
         .expect("state channel");
-    assert_eq!(state["encoding"], "json");
-    assert_eq!(state["schemaEncoding"], "jsonschema");
-    assert_eq!(state["schemaName"], "balanced.StateSample.v2");
-    let schema: Value =
-        serde_json::from_str(state["schema"].as_str().expect("schema")).expect("schema json");
-    assert_eq!(schema["properties"]["theta"]["type"], "number");
+    if encoding == records::Encoding::Json {
+        assert_eq!(state["encoding"], "json");
+        assert_eq!(state["schemaEncoding"], "jsonschema");
+        assert_eq!(state["schemaName"], "balanced.StateSample.v2");
+        let schema: Value =
+            serde_json::from_str(state["schema"].as_str().expect("schema")).expect("schema json");
+        assert_eq!(schema["properties"]["theta"]["type"], "number");
+    } else {
+        assert_eq!(state["encoding"], "cdr");
+        assert_eq!(state["schemaEncoding"], "ros2msg");
+        assert_eq!(state["schemaName"], "balanced_msgs/msg/StateSample");
+        assert_eq!(state["schema"], StateSample::schema().as_str());
+    }
 
     let channel_id = state["id"].as_u64().expect("id");
     let subscribe = serde_json::json!({
@@ -1111,10 +1131,19 @@ fn log_serves_the_channels_live_over_the_foxglove_websocket_protocol() {
                 7
             );
             let log_time = u64::from_le_bytes(data[5..13].try_into().expect("8 bytes"));
-            let sample: Value = serde_json::from_slice(&data[13..]).expect("json payload");
-            assert_eq!(sample["t_ns"].as_u64(), Some(log_time));
-            let seq = sample["seq"].as_u64().expect("seq");
-            assert_eq!(sample["x_world"].as_f64(), Some(seq as f64 * 1e-3));
+            let (t_ns, seq, x_world) = match encoding {
+                records::Encoding::Json => {
+                    let sample: Value = serde_json::from_slice(&data[13..]).expect("json");
+                    let seq = sample["seq"].as_u64().expect("seq");
+                    (sample["t_ns"].as_u64(), seq, sample["x_world"].as_f64())
+                }
+                records::Encoding::Cdr => {
+                    let sample = StateSample::from_cdr(&data[13..]).expect("a CDR state");
+                    (Some(sample.t_ns), sample.seq, Some(sample.x_world))
+                }
+            };
+            assert_eq!(t_ns, Some(log_time));
+            assert_eq!(x_world, Some(seq as f64 * 1e-3));
             got += 1;
         }
     }
