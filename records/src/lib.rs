@@ -162,6 +162,14 @@ impl Encoding {
     }
 }
 
+/// `cdr` or `json`, as command lines name it.
+impl std::str::FromStr for Encoding {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        Self::from_message_encoding(s).ok_or_else(|| format!("{s:?}: cdr or json"))
+    }
+}
+
 impl std::fmt::Display for Encoding {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.write_str(self.message_encoding())

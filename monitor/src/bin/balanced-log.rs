@@ -43,19 +43,13 @@ struct Cli {
     poll_ms: u64,
     /// How the messages are written: cdr (ROS 2 CDR with ros2msg schemas: compact, read by
     /// Foxglove, PlotJuggler and python mcap-ros2-support) or json (JSON schemas: readable as text).
-    #[arg(long, value_enum, default_value_t = EncodingArg::Cdr)]
-    encoding: EncodingArg,
+    #[arg(long, default_value_t = records::Encoding::Cdr)]
+    encoding: records::Encoding,
     /// Also write every bus frame decoded (signals named by the DBC) as JSON on /P/frames/decoded.
     #[arg(long)]
     decoded_frames: bool,
     #[command(subcommand)]
     command: Option<Cmd>,
-}
-
-#[derive(clap::ValueEnum, Clone, Copy, Debug)]
-enum EncodingArg {
-    Cdr,
-    Json,
 }
 
 #[derive(Subcommand, Debug)]
@@ -291,10 +285,7 @@ fn record(cli: &Cli) -> Result<()> {
         live: cli.live,
         duration,
         poll: Duration::from_millis(cli.poll_ms),
-        encoding: match cli.encoding {
-            EncodingArg::Cdr => records::Encoding::Cdr,
-            EncodingArg::Json => records::Encoding::Json,
-        },
+        encoding: cli.encoding,
         decoded_frames: cli.decoded_frames,
     };
     let recording = Recording::start(opts)?;
