@@ -8,7 +8,7 @@
 
 use control::{Controller, Measurement, Pose, Reference};
 use drivers::{
-    frame_sample, AxisState, BusState, CanBus, ControlMode, ImuMounting, InputMode, Message,
+    frame_sample, AxisState, BusState, CanBus, CanFrame, ControlMode, ImuMounting, InputMode, Message,
     NodeMap, SendError, Wheel, WheelDrive,
 };
 use ipc_types::{
@@ -35,6 +35,36 @@ pub use lease::{Lease, Verdict};
 /// At most this many frames are taken from the bus per period, so that a flood cannot stretch
 /// a cycle; the rest wait for the next period.
 pub const MAX_FRAMES_PER_CYCLE: usize = 64;
+
+/// At most this many frames are written per period. No period can write more than 20: two
+/// torques and two zero torques, two mode refreshes, for each drive an e-stop, an idle and the
+/// four arming messages, and two telemetry requests.
+pub const MAX_FRAMES_OUT: usize = 32;
+
+/// The frames of one period, written together at its end.
+struct Outbox {
+    frames: [CanFrame; MAX_FRAMES_OUT],
+    len: usize,
+}
+
+impl Outbox {
+    const fn new() -> Self {
+        Self {
+            frames: [CanFrame::EMPTY; MAX_FRAMES_OUT],
+            len: 0,
+        }
+    }
+
+    /// Queues `frame`; false when the outbox is full.
+    fn push(&mut self, frame: CanFrame) -> bool {
+        let Some(slot) = self.frames.get_mut(self.len) else {
+            return false;
+        };
+        *slot = frame;
+        self.len += 1;
+        true
+    }
+}
 
 /// Where the loop's samples go: iceoryx2 publishers in the daemon, a recorder in tests.
 pub trait Sink {
@@ -128,6 +158,9 @@ pub struct ControlLoop<B: CanBus> {
     version_asked: bool,
     health_published_ns: Option<u64>,
     health_seq: u64,
+    /// The period's received frames, as one batch.
+    rx: [CanFrame; MAX_FRAMES_PER_CYCLE],
+    outbox: Outbox,
 }
 
 /// While running, the drives are reminded of their controller mode this often: the heartbeat
@@ -179,6 +212,8 @@ impl<B: CanBus> ControlLoop<B> {
             version_asked: false,
             health_published_ns: None,
             health_seq: 0,
+            rx: [CanFrame::EMPTY; MAX_FRAMES_PER_CYCLE],
+            outbox: Outbox::new(),
             setup,
         }
     }
@@ -209,13 +244,11 @@ impl<B: CanBus> ControlLoop<B> {
     ) -> (Option<u64>, Option<ForeignFrame>) {
         let mut last_sensor = None;
         let mut foreign = None;
-        for _ in 0..MAX_FRAMES_PER_CYCLE {
-            let frame = match self.bus.try_recv() {
-                Ok(Some(frame)) => frame,
-                Ok(None) => break,
-                // Counted by the back-end; the safety check sees the error count.
-                Err(_) => break,
-            };
+        // One call for the period's frames (one recvmmsg on SocketCAN); a failure is counted by
+        // the back-end and the safety check sees the error count.
+        let taken = self.bus.recv_batch(&mut self.rx).unwrap_or(0);
+        for k in 0..taken {
+            let frame = self.rx[k];
             self.stats.counters.frames_in += 1;
             // One clock read per frame: the log's receive time and a sensor's arrival time.
             let taken_ns = clock.now();
@@ -307,60 +340,63 @@ impl<B: CanBus> ControlLoop<B> {
         self.frame_seq += 1;
     }
 
-    fn send(&mut self, message: Message, clock: &impl Clock, sink: &mut impl Sink) {
-        let frame = message.encode();
-        match self.bus.send(&frame) {
-            Ok(()) => {
-                self.stats.counters.frames_out += 1;
-                self.hand_frame(FrameDirection::Tx, &frame, clock.now(), sink);
-            }
-            // Nothing acknowledges (or the bus is saturated): counted, survived.
-            Err(SendError::NoBufferSpace) => self.stats.counters.enobufs += 1,
-            Err(_) => self.stats.counters.bus_errors += 1,
+    /// Queues a frame for the period's one write ([`ControlLoop::flush`]).
+    fn send(&mut self, message: Message) {
+        if !self.outbox.push(message.encode()) {
+            // More than a period ever writes: a fault of the loop, counted, never blocking.
+            self.stats.counters.bus_errors += 1;
         }
     }
 
-    fn send_torques(
-        &mut self,
-        right_nm: f64,
-        left_nm: f64,
-        clock: &impl Clock,
-        sink: &mut impl Sink,
-    ) {
+    /// Writes the period's frames in one call (one sendmmsg on SocketCAN), in the order they
+    /// were queued, and hands each frame written to the sink.
+    fn flush(&mut self, clock: &impl Clock, sink: &mut impl Sink) {
+        let n = self.outbox.len;
+        let mut results = [Ok(()); MAX_FRAMES_OUT];
+        self.bus
+            .send_batch(&self.outbox.frames[..n], &mut results[..n]);
+        for (k, result) in results[..n].iter().enumerate() {
+            match result {
+                Ok(()) => {
+                    self.stats.counters.frames_out += 1;
+                    let frame = self.outbox.frames[k];
+                    self.hand_frame(FrameDirection::Tx, &frame, clock.now(), sink);
+                }
+                // Nothing acknowledges (or the bus is saturated): counted, survived.
+                Err(SendError::NoBufferSpace) => self.stats.counters.enobufs += 1,
+                Err(_) => self.stats.counters.bus_errors += 1,
+            }
+        }
+        self.outbox.len = 0;
+    }
+
+    fn send_torques(&mut self, right_nm: f64, left_nm: f64) {
         for (wheel, tau) in [(Wheel::Right, right_nm), (Wheel::Left, left_nm)] {
             let i = wheel_index(wheel);
             let torque_nm = self.setup.wheels[i].wheel_nm_to_motor_nm(tau as f32);
             self.telemetry[i].torque_command_nm = torque_nm;
-            self.send(
-                Message::SetInputTorque {
-                    node: self.setup.nodes.node(wheel),
-                    torque_nm,
-                },
-                clock,
-                sink,
-            );
+            self.send(Message::SetInputTorque {
+                node: self.setup.nodes.node(wheel),
+                torque_nm,
+            });
         }
     }
 
-    fn send_drive_commands(&mut self, d: &Decision, clock: &impl Clock, sink: &mut impl Sink) {
+    fn send_drive_commands(&mut self, d: &Decision) {
         for wheel in [Wheel::Right, Wheel::Left] {
             let node = self.setup.nodes.node(wheel);
-            let mut send = |lp: &mut Self, m: Message| lp.send(m, clock, sink);
             if d.drives.estop {
-                send(self, Message::Estop { node });
+                self.send(Message::Estop { node });
             }
             if d.drives.idle {
-                send(
-                    self,
-                    Message::SetAxisState {
-                        node,
-                        state: AxisState::Idle,
-                    },
-                );
+                self.send(Message::SetAxisState {
+                    node,
+                    state: AxisState::Idle,
+                });
             }
             if d.drives.arm {
                 for m in arm_messages(node) {
-                    send(self, m);
+                    self.send(m);
                 }
             }
         }
@@ -499,7 +535,7 @@ impl<B: CanBus> ControlLoop<B> {
             let r = self.reference.sample();
             let out = self.controller.step(&m, &r);
             if out.is_finite() {
-                self.send_torques(out.wheels.right, out.wheels.left, clock, sink);
+                self.send_torques(out.wheels.right, out.wheels.left);
                 record_control(&mut sample, &mut observer, self.reference.time(), &r, &out);
                 self.reference.advance(self.h);
             } else {
@@ -507,26 +543,23 @@ impl<B: CanBus> ControlLoop<B> {
             }
         }
         if decision.zero_torque {
-            self.send_torques(0.0, 0.0, clock, sink);
+            self.send_torques(0.0, 0.0);
         }
         if decision.drives.arm {
             self.mode_sent_ns = now;
         } else if decision.control && now.saturating_sub(self.mode_sent_ns) >= MODE_REFRESH_NS {
             self.mode_sent_ns = now;
             for wheel in [Wheel::Right, Wheel::Left] {
-                self.send(
-                    Message::SetControllerMode {
-                        node: self.setup.nodes.node(wheel),
-                        control_mode: ControlMode::TorqueControl,
-                        input_mode: InputMode::Passthrough,
-                    },
-                    clock,
-                    sink,
-                );
+                self.send(Message::SetControllerMode {
+                    node: self.setup.nodes.node(wheel),
+                    control_mode: ControlMode::TorqueControl,
+                    input_mode: InputMode::Passthrough,
+                });
             }
         }
-        self.send_drive_commands(&decision, clock, sink);
-        self.request_telemetry(now, decision.mode, clock, sink);
+        self.send_drive_commands(&decision);
+        self.request_telemetry(now, decision.mode);
+        self.flush(clock, sink);
         let written = clock.now();
         let compute_ns = written.saturating_sub(start);
         self.stats.record_compute(compute_ns);

@@ -88,6 +88,33 @@ pub trait CanBus {
     fn try_recv(&mut self) -> Result<Option<CanFrame>, RecvError>;
     /// Waits at most `timeout` for the next frame; `None` when the time is up.
     fn recv_timeout(&mut self, timeout: Duration) -> Result<Option<CanFrame>, RecvError>;
+    /// Takes the frames already received, at most `out.len()`, into the front of `out` without
+    /// blocking, and returns how many: what a period's drain asks for in one call (one
+    /// `recvmmsg` on SocketCAN). Stops at the first failure; that failure is returned only
+    /// when it came before any frame (it is counted in [`BusStats`] either way).
+    fn recv_batch(&mut self, out: &mut [CanFrame]) -> Result<usize, RecvError> {
+        let mut n = 0;
+        while n < out.len() {
+            match self.try_recv() {
+                Ok(Some(frame)) => {
+                    out[n] = frame;
+                    n += 1;
+                }
+                Ok(None) => break,
+                Err(e) if n == 0 => return Err(e),
+                Err(_) => break,
+            }
+        }
+        Ok(n)
+    }
+    /// Queues `frames` for transmission in their order without blocking, each tried once, and
+    /// writes each one's outcome to the same index of `results` (frames beyond `results` are
+    /// not sent): a period's writes in one call (one `sendmmsg` on SocketCAN).
+    fn send_batch(&mut self, frames: &[CanFrame], results: &mut [Result<(), SendError>]) {
+        for (frame, result) in frames.iter().zip(results.iter_mut()) {
+            *result = self.send(frame);
+        }
+    }
     /// The endpoint's counters.
     fn stats(&self) -> BusStats;
     /// The controller's fault confinement state.
@@ -103,6 +130,12 @@ impl<B: CanBus + ?Sized> CanBus for Box<B> {
     }
     fn recv_timeout(&mut self, timeout: Duration) -> Result<Option<CanFrame>, RecvError> {
         (**self).recv_timeout(timeout)
+    }
+    fn recv_batch(&mut self, out: &mut [CanFrame]) -> Result<usize, RecvError> {
+        (**self).recv_batch(out)
+    }
+    fn send_batch(&mut self, frames: &[CanFrame], results: &mut [Result<(), SendError>]) {
+        (**self).send_batch(frames, results)
     }
     fn stats(&self) -> BusStats {
         (**self).stats()

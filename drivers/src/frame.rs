@@ -76,6 +76,15 @@ pub struct CanFrame {
 }
 
 impl CanFrame {
+    /// A data frame of identifier 0 and no data: what fills a receive buffer before frames
+    /// are written into it.
+    pub const EMPTY: CanFrame = CanFrame {
+        id: CanId::Standard(0),
+        rtr: false,
+        len: 0,
+        data: [0; CLASSIC_MAX_LEN],
+    };
+
     /// A data frame carrying `data` (0..=8 bytes).
     pub fn new_data(id: CanId, data: &[u8]) -> Result<Self, FrameError> {
         if data.len() > CLASSIC_MAX_LEN {

@@ -6,7 +6,8 @@
 //! `SO_RXQ_OVFL` counter, which the kernel hands over with the next frame it queues. ENOBUFS on write (transmit queue full, e.g. nothing acknowledging on a
 //! real bus) is counted and returned as [`SendError::NoBufferSpace`].
 //!
-//! `send`/`try_recv`/`recv_timeout` are plain `write`/`recvmsg`/`ppoll` calls on stack buffers.
+//! `send`/`try_recv`/`recv_timeout` are plain `write`/`recvmsg`/`ppoll` calls on stack buffers;
+//! `recv_batch`/`send_batch` are one `recvmmsg`/`sendmmsg` for up to 16 frames (`mmsg`).
 
 use core::mem::{size_of, MaybeUninit};
 use core::time::Duration;
@@ -19,6 +20,8 @@ use thiserror::Error;
 
 use crate::bus::{BusState, BusStats, CanBus, RecvError, SendError};
 use crate::frame::{CanFrame, CanId};
+
+mod mmsg;
 
 // linux/can/error.h: error classes in can_id, controller status in data[1].
 const CAN_ERR_CRTL: u32 = 0x0000_0004;
@@ -103,6 +106,27 @@ fn account_send_errno(stats: &mut BusStats, errno: i32) -> SendError {
         e => SendError::Os(e),
     }
 }
+
+/// Counts a failed receive and maps its errno; `None` when it only means "nothing queued".
+fn account_recv_errno(stats: &mut BusStats, errno: i32) -> Option<RecvError> {
+    match errno {
+        libc::EAGAIN | libc::EINTR => None,
+        libc::ENETDOWN => {
+            stats.errors += 1;
+            Some(RecvError::NetworkDown)
+        }
+        e => {
+            stats.errors += 1;
+            Some(RecvError::Os(e))
+        }
+    }
+}
+
+/// Control data of one received message: room for the `SO_RXQ_OVFL` count.
+const CMSG_LEN: usize = 32;
+#[repr(C, align(8))]
+#[derive(Clone, Copy)]
+struct Cmsg([u8; CMSG_LEN]);
 
 /// Counts an error frame and derives the controller state from it.
 fn apply_error_frame(stats: &mut BusStats, state: &mut BusState, cf: &libc::can_frame) {
@@ -213,12 +237,26 @@ impl SocketCanBus {
         }
     }
 
+    /// Takes the kernel's receive-queue overflow count from a received message's control data.
+    fn take_overflow_count(&mut self, msg: &libc::msghdr) {
+        // SAFETY: walking the control buffer the kernel just filled, with libc's macros.
+        unsafe {
+            let mut c = libc::CMSG_FIRSTHDR(msg);
+            while !c.is_null() {
+                if (*c).cmsg_level == libc::SOL_SOCKET && (*c).cmsg_type == SO_RXQ_OVFL {
+                    let ovfl = core::ptr::read_unaligned(libc::CMSG_DATA(c).cast::<u32>());
+                    self.stats.drops += ovfl.wrapping_sub(self.last_ovfl) as u64;
+                    self.last_ovfl = ovfl;
+                }
+                c = libc::CMSG_NXTHDR(msg, c);
+            }
+        }
+    }
+
     /// One non-blocking `recvmsg`. `Ok(None)` when the queue is empty.
     fn recv_raw(&mut self) -> Result<Option<libc::can_frame>, RecvError> {
-        #[repr(C, align(8))]
-        struct Cmsg([u8; 64]);
         let mut cf = MaybeUninit::<libc::can_frame>::zeroed();
-        let mut cbuf = Cmsg([0; 64]);
+        let mut cbuf = Cmsg([0; CMSG_LEN]);
         let mut iov = libc::iovec {
             iov_base: cf.as_mut_ptr().cast(),
             iov_len: size_of::<libc::can_frame>(),
@@ -233,30 +271,9 @@ impl SocketCanBus {
         let n = unsafe { libc::recvmsg(self.sock.as_raw_fd(), &mut msg, libc::MSG_DONTWAIT) };
         if n < 0 {
             let errno = io::Error::last_os_error().raw_os_error().unwrap_or(0);
-            return match errno {
-                libc::EAGAIN | libc::EINTR => Ok(None),
-                libc::ENETDOWN => {
-                    self.stats.errors += 1;
-                    Err(RecvError::NetworkDown)
-                }
-                e => {
-                    self.stats.errors += 1;
-                    Err(RecvError::Os(e))
-                }
-            };
+            return account_recv_errno(&mut self.stats, errno).map_or(Ok(None), Err);
         }
-        // SAFETY: walking the control buffer the kernel just filled, with libc's macros.
-        unsafe {
-            let mut c = libc::CMSG_FIRSTHDR(&msg);
-            while !c.is_null() {
-                if (*c).cmsg_level == libc::SOL_SOCKET && (*c).cmsg_type == SO_RXQ_OVFL {
-                    let ovfl = core::ptr::read_unaligned(libc::CMSG_DATA(c).cast::<u32>());
-                    self.stats.drops += ovfl.wrapping_sub(self.last_ovfl) as u64;
-                    self.last_ovfl = ovfl;
-                }
-                c = libc::CMSG_NXTHDR(&msg, c);
-            }
-        }
+        self.take_overflow_count(&msg);
         if n as usize != size_of::<libc::can_frame>() {
             self.stats.errors += 1;
             return Err(RecvError::Malformed("not a classic CAN frame"));
@@ -264,6 +281,18 @@ impl SocketCanBus {
         // SAFETY: the kernel wrote a whole can_frame (checked length), and zeroed() covers
         // the rest.
         Ok(Some(unsafe { cf.assume_init() }))
+    }
+
+    /// A received `can_frame` as the caller's frame; `None` for an error frame (counted, and
+    /// turned into the controller state).
+    fn accept(&mut self, cf: &libc::can_frame) -> Result<Option<CanFrame>, RecvError> {
+        if cf.can_id & libc::CAN_ERR_FLAG != 0 {
+            apply_error_frame(&mut self.stats, &mut self.state, cf);
+            return Ok(None);
+        }
+        let f = Self::convert(cf).inspect_err(|_| self.stats.errors += 1)?;
+        self.stats.frames_in += 1;
+        Ok(Some(f))
     }
 
     fn convert(cf: &libc::can_frame) -> Result<CanFrame, RecvError> {
@@ -282,20 +311,26 @@ impl SocketCanBus {
     }
 }
 
+/// The kernel's `can_frame` of `frame`.
+fn raw_of(frame: &CanFrame) -> libc::can_frame {
+    // SAFETY: can_frame is plain data; zero is a valid bit pattern.
+    let mut cf: libc::can_frame = unsafe { core::mem::zeroed() };
+    cf.can_id = match frame.id() {
+        CanId::Standard(i) => i as u32,
+        CanId::Extended(i) => i | libc::CAN_EFF_FLAG,
+    };
+    if frame.is_remote() {
+        cf.can_id |= libc::CAN_RTR_FLAG;
+    }
+    cf.can_dlc = frame.dlc();
+    let d = frame.data();
+    cf.data[..d.len()].copy_from_slice(d);
+    cf
+}
+
 impl CanBus for SocketCanBus {
     fn send(&mut self, frame: &CanFrame) -> Result<(), SendError> {
-        // SAFETY: can_frame is plain data; zero is a valid bit pattern.
-        let mut cf: libc::can_frame = unsafe { core::mem::zeroed() };
-        cf.can_id = match frame.id() {
-            CanId::Standard(i) => i as u32,
-            CanId::Extended(i) => i | libc::CAN_EFF_FLAG,
-        };
-        if frame.is_remote() {
-            cf.can_id |= libc::CAN_RTR_FLAG;
-        }
-        cf.can_dlc = frame.dlc();
-        let d = frame.data();
-        cf.data[..d.len()].copy_from_slice(d);
+        let cf = raw_of(frame);
         // SAFETY: writing exactly one can_frame from a live stack value.
         let n = unsafe {
             libc::write(
@@ -316,15 +351,19 @@ impl CanBus for SocketCanBus {
         }
     }
 
+    fn recv_batch(&mut self, out: &mut [CanFrame]) -> Result<usize, RecvError> {
+        self.recv_mmsg(out)
+    }
+
+    fn send_batch(&mut self, frames: &[CanFrame], results: &mut [Result<(), SendError>]) {
+        self.send_mmsg(frames, results);
+    }
+
     fn try_recv(&mut self) -> Result<Option<CanFrame>, RecvError> {
         while let Some(cf) = self.recv_raw()? {
-            if cf.can_id & libc::CAN_ERR_FLAG != 0 {
-                apply_error_frame(&mut self.stats, &mut self.state, &cf);
-                continue;
+            if let Some(f) = self.accept(&cf)? {
+                return Ok(Some(f));
             }
-            let f = Self::convert(&cf)?;
-            self.stats.frames_in += 1;
-            return Ok(Some(f));
         }
         Ok(None)
     }

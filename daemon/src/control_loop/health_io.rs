@@ -7,7 +7,6 @@ use ipc_types::{Cause, DriveHealth, HealthSample, Mode, Text};
 
 use super::{ControlLoop, Sink};
 use crate::health::{HealthDecision, Telemetry};
-use crate::rt::Clock;
 
 impl<B: CanBus> ControlLoop<B> {
     /// While arming or running, at most one RTR request per period: the drives' version once,
@@ -17,8 +16,6 @@ impl<B: CanBus> ControlLoop<B> {
         &mut self,
         now: u64,
         mode: Mode,
-        clock: &impl Clock,
-        sink: &mut impl Sink,
     ) {
         if !matches!(mode, Mode::Arming | Mode::Running) {
             return;
@@ -28,7 +25,7 @@ impl<B: CanBus> ControlLoop<B> {
             self.version_asked = true;
             for wheel in wheels {
                 let node = self.setup.nodes.node(wheel);
-                self.send(Message::GetVersion { node }, clock, sink);
+                self.send(Message::GetVersion { node });
             }
             return;
         }
@@ -45,7 +42,7 @@ impl<B: CanBus> ControlLoop<B> {
                 self.requested_ns[i][kind as usize] = now;
                 self.request_cursor = slot + 1;
                 let node = self.setup.nodes.node(wheels[i]);
-                self.send(kind.request(node), clock, sink);
+                self.send(kind.request(node));
                 return;
             }
         }
