@@ -88,6 +88,15 @@ pub(crate) struct Cli {
     /// The tunnel's `--discover-ms` (both sides).
     #[arg(long, default_value_t = 200, value_parser = clap::value_parser!(u64).range(10..=10_000))]
     tunnel_discover_ms: u64,
+    /// A `balanced` executable of another build (e.g. the commit before a change), measured
+    /// alone in every round right after this build's daemon alone, on the same simulator: a
+    /// before/after comparison in one interleaved run. Adds its rows and the ratios to them.
+    #[arg(long, value_name = "EXECUTABLE")]
+    baseline: Option<PathBuf>,
+    /// Run the daemon and the simulator on this SocketCAN interface (e.g. `vcan0`) instead of a
+    /// shared-memory bus of their own.
+    #[arg(long, value_name = "IFACE")]
+    can: Option<String>,
     /// The shipped iceoryx2 and tunnel files: iceoryx2/iceoryx2.toml, tunnel/make-certs.sh,
     /// tunnel/robot.json5, tunnel/viewer.json5 (deploy/ of this checkout by default).
     #[arg(long)]
@@ -219,6 +228,7 @@ fn measure(ctx: &Harness) -> Result<()> {
     let mut alone = Pooled::default();
     let mut loaded = Pooled::default();
     let mut tunnel = Pooled::default();
+    let mut baseline = Pooled::default();
     if cli.tunnel {
         remote::preflight(ctx)?;
     }
@@ -238,7 +248,21 @@ fn measure(ctx: &Harness) -> Result<()> {
             cli.rounds,
             cli.seconds
         );
-        alone.add(daemon_run(ctx, &format!("alone{round}"), Attach::Alone)?);
+        alone.add(daemon_run(ctx, &format!("alone{round}"), Attach::Alone, None)?);
+        if let Some(exe) = &cli.baseline {
+            eprintln!(
+                "round {}/{}: baseline daemon alone {} s",
+                round + 1,
+                cli.rounds,
+                cli.seconds
+            );
+            baseline.add(daemon_run(
+                ctx,
+                &format!("baseline{round}"),
+                Attach::Alone,
+                Some(exe),
+            )?);
+        }
         eprintln!(
             "round {}/{}: daemon with {} monitors and a logger {} s",
             round + 1,
@@ -250,6 +274,7 @@ fn measure(ctx: &Harness) -> Result<()> {
             ctx,
             &format!("loaded{round}"),
             Attach::Clients(cli.monitors),
+            None,
         )?);
         if cli.tunnel {
             eprintln!(
@@ -262,6 +287,7 @@ fn measure(ctx: &Harness) -> Result<()> {
                 ctx,
                 &format!("tunnel{round}"),
                 Attach::Tunnel(remote::port(round)),
+                None,
             )?);
         }
     }
@@ -304,6 +330,19 @@ fn measure(ctx: &Harness) -> Result<()> {
             late: loaded.sense_to_act.count_above(period_ns),
         },
     ];
+    if cli.baseline.is_some() {
+        for (name, d) in [
+            ("baseline wake-up", &baseline.wake),
+            ("baseline compute", &baseline.compute),
+            ("baseline sensor-to-actuation", &baseline.sense_to_act),
+        ] {
+            rows.push(Row {
+                name: name.into(),
+                summary: d.summary(),
+                late: d.count_above(period_ns),
+            });
+        }
+    }
     if cli.tunnel {
         let crossing = &tunnel.remote.crossing;
         for (name, d) in [
@@ -392,6 +431,15 @@ fn measure(ctx: &Harness) -> Result<()> {
     ];
     if cli.tunnel {
         ratios.push(("daemon +tunnel / daemon".into(), tunnel.wake.summary(), a));
+    }
+    if cli.baseline.is_some() {
+        let (c, s2a) = (rows[2].summary, rows[3].summary);
+        ratios.push(("compute: daemon / baseline".into(), c, baseline.compute.summary()));
+        ratios.push((
+            "sensor-to-actuation: daemon / baseline".into(),
+            s2a,
+            baseline.sense_to_act.summary(),
+        ));
     }
     for (name, x, y) in ratios {
         writeln!(

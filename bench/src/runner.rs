@@ -168,7 +168,13 @@ fn replacing<'a>(
     }
 }
 
-pub(crate) fn daemon_run(ctx: &Harness, label: &str, attach: Attach) -> Result<DaemonRun> {
+/// One measurement of `daemon` (this build's `balanced` when `None`).
+pub(crate) fn daemon_run(
+    ctx: &Harness,
+    label: &str,
+    attach: Attach,
+    daemon: Option<&Path>,
+) -> Result<DaemonRun> {
     let cli = &ctx.cli;
     let prefix = format!("lat{}-{label}", std::process::id());
     let dir = ctx.scratch.join(label);
@@ -222,9 +228,11 @@ pub(crate) fn daemon_run(ctx: &Harness, label: &str, attach: Attach) -> Result<D
     ];
     let sim_hits = std::cell::RefCell::new(Vec::new());
     let sim_cfg = write_config(ctx, &dir, "sim.toml", replacing(&sim_pairs, &sim_hits))?;
-    let bus = BusSpec::shm(&prefix)
-        .with_context(|| format!("the run's bus {prefix:?}"))?
-        .to_string();
+    let bus = match &cli.can {
+        Some(iface) => BusSpec::Can(iface.clone()),
+        None => BusSpec::shm(&prefix).with_context(|| format!("the run's bus {prefix:?}"))?,
+    }
+    .to_string();
     let path = |p: &Path| p.to_string_lossy().into_owned();
 
     let sim_cpus = if cli.sim_anywhere {
@@ -249,9 +257,13 @@ pub(crate) fn daemon_run(ctx: &Harness, label: &str, attach: Attach) -> Result<D
         sim_cpus.as_deref(),
     )?;
     std::thread::sleep(Duration::from_millis(300));
+    let daemon_exe = match daemon {
+        Some(exe) => exe.to_path_buf(),
+        None => binary(ctx, "balanced")?,
+    };
     let mut daemon = Proc::spawn(
         "balanced",
-        &binary(ctx, "balanced")?,
+        &daemon_exe,
         &["run", "--config", &path(&daemon_cfg), "--bus", &bus],
         dir.join("daemon.log"),
     )?;

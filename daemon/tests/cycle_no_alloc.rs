@@ -63,6 +63,11 @@ struct MemoryBus {
     tx: [Option<CanFrame>; 64],
     tx_len: usize,
     stats: BusStats,
+    /// Calls of `recv_batch` and `send_batch`, and of the one-frame `send` and `try_recv`
+    /// from outside them: the loop is meant to make one batch call each way per period.
+    batch_calls: [u64; 2],
+    single_calls: u64,
+    in_batch: bool,
 }
 
 impl MemoryBus {
@@ -74,6 +79,9 @@ impl MemoryBus {
             tx: [None; 64],
             tx_len: 0,
             stats: BusStats::default(),
+            batch_calls: [0; 2],
+            single_calls: 0,
+            in_batch: false,
         }
     }
     fn push(&mut self, m: Message) {
@@ -89,6 +97,7 @@ impl MemoryBus {
 
 impl CanBus for MemoryBus {
     fn send(&mut self, frame: &CanFrame) -> Result<(), SendError> {
+        self.single_calls += u64::from(!self.in_batch);
         if self.tx_len == self.tx.len() {
             return Err(SendError::NoBufferSpace);
         }
@@ -98,6 +107,7 @@ impl CanBus for MemoryBus {
         Ok(())
     }
     fn try_recv(&mut self) -> Result<Option<CanFrame>, RecvError> {
+        self.single_calls += u64::from(!self.in_batch);
         if self.rx_next == self.rx_len {
             self.rx_next = 0;
             self.rx_len = 0;
@@ -109,6 +119,28 @@ impl CanBus for MemoryBus {
     }
     fn recv_timeout(&mut self, _: Duration) -> Result<Option<CanFrame>, RecvError> {
         self.try_recv()
+    }
+    fn recv_batch(&mut self, out: &mut [CanFrame]) -> Result<usize, RecvError> {
+        self.batch_calls[0] += 1;
+        self.in_batch = true;
+        let mut n = 0;
+        while n < out.len() {
+            match self.try_recv()? {
+                Some(f) => out[n] = f,
+                None => break,
+            }
+            n += 1;
+        }
+        self.in_batch = false;
+        Ok(n)
+    }
+    fn send_batch(&mut self, frames: &[CanFrame], results: &mut [Result<(), SendError>]) {
+        self.batch_calls[1] += 1;
+        self.in_batch = true;
+        for (f, r) in frames.iter().zip(results.iter_mut()) {
+            *r = self.send(f);
+        }
+        self.in_batch = false;
     }
     fn stats(&self) -> BusStats {
         self.stats
@@ -321,6 +353,10 @@ fn the_cycle_allocates_nothing_and_logs_nothing() {
     // Six frames a period, five once the pitch is silent, the foreign command, and every
     // 25th period the two drives' four telemetry messages.
     assert_eq!(rx, 2000 * 6 + 1000 * 5 + 1 + 120 * 8);
+    // One receive and one write per period, whatever the period had to do.
+    let bus = lp.bus();
+    assert_eq!(bus.batch_calls, [3000, 3000], "batch calls (receive, send)");
+    assert_eq!(bus.single_calls, 0, "one-frame bus calls outside a batch");
     // The health sample went out every 50 ms with what the drives reported.
     let mut health = Vec::new();
     while let Some(h) = healths.receive().unwrap() {

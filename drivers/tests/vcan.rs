@@ -274,3 +274,44 @@ fn vcan_send_and_receive_allocate_nothing() {
         "send/try_recv/stats/state allocated {allocations} times"
     );
 }
+
+#[test]
+#[ignore = "needs vcan0: run deploy/vcan/run-tests.sh"]
+fn vcan_batches_allocate_nothing() {
+    let ids = NodeMap::default().controller_rx_ids().map(CanId::Standard);
+    let mut controller = open(RxFilter::Ids(&ids));
+    let mut drives = open(RxFilter::All);
+    let pitch = Message::ImuPitch {
+        pitch_rad: 0.1,
+        pitch_rate_rad_s: -0.2,
+    }
+    .encode();
+    let torque = Message::SetInputTorque {
+        node: drivers::NodeId::new(0).unwrap(),
+        torque_nm: 0.5,
+    }
+    .encode();
+    let sensors = [pitch; 4];
+    let commands = [torque; 2];
+    alloc_count::assert_counting();
+    let ((received, sent), allocations) = alloc_count::allocations_during(|| {
+        let (mut received, mut sent) = (0, 0);
+        let mut rx = [CanFrame::EMPTY; 64];
+        let mut results = [Ok(()); 2];
+        for _ in 0..500 {
+            let mut period = [Ok(()); 4];
+            drives.send_batch(&sensors, &mut period);
+            received += controller.recv_batch(&mut rx).unwrap_or(0);
+            controller.send_batch(&commands, &mut results);
+            sent += results.iter().filter(|r| r.is_ok()).count();
+            while drives.recv_batch(&mut rx).unwrap_or(0) > 0 {}
+        }
+        (received, sent)
+    });
+    assert!(received > 0, "frames went through");
+    assert_eq!(sent, 1000, "every command was written");
+    assert_eq!(
+        allocations, 0,
+        "recv_batch/send_batch allocated {allocations} times"
+    );
+}

@@ -104,14 +104,56 @@ pub fn codecs_end_to_end<B: CanBus>(a: &mut B, b: &mut B) {
     }
 }
 
+/// A period's frames in one call each way: everything sent in one `send_batch` arrives in
+/// order and is taken by `recv_batch` (all of it, or at most the room given), nothing is
+/// taken twice, an empty queue gives zero at once, and the counters count each frame once.
+pub fn batches_in_order<B: CanBus>(a: &mut B, b: &mut B) {
+    let frames: Vec<CanFrame> = (0..40u16)
+        .map(|k| CanFrame::new_data(CanId::Standard(0x100 + k), &k.to_le_bytes()).unwrap())
+        .collect();
+    let mut results = vec![Err(drivers::SendError::WouldBlock); frames.len()];
+    a.send_batch(&frames, &mut results);
+    assert!(results.iter().all(|r| r.is_ok()), "{results:?}");
+    assert_eq!(a.stats().frames_out, frames.len() as u64);
+
+    // Wait until the first has arrived, then take the rest in batches of at most 16.
+    let first = recv(b);
+    assert_eq!(first, frames[0]);
+    let mut got = vec![first];
+    let deadline = Instant::now() + WAIT;
+    let mut buf = [CanFrame::EMPTY; 16];
+    while got.len() < frames.len() && Instant::now() < deadline {
+        let n = b.recv_batch(&mut buf).unwrap();
+        assert!(n <= buf.len());
+        got.extend_from_slice(&buf[..n]);
+    }
+    assert_eq!(got, frames, "frames lost, repeated or reordered");
+    assert_eq!(b.recv_batch(&mut buf).unwrap(), 0, "nothing is taken twice");
+    assert_eq!(b.recv_batch(&mut []).unwrap(), 0);
+    assert_eq!(b.stats().frames_in, frames.len() as u64);
+    assert_eq!(a.recv_batch(&mut buf).unwrap(), 0, "a sender never gets its own");
+
+    // Results beyond what the caller has room for are not sent.
+    let mut two = [Err(drivers::SendError::WouldBlock); 2];
+    a.send_batch(&frames[..5], &mut two);
+    assert!(two.iter().all(|r| r.is_ok()));
+    assert_eq!(recv(b), frames[0]);
+    assert_eq!(recv(b), frames[1]);
+    let quiet = Instant::now() + Duration::from_millis(50);
+    while Instant::now() < quiet {
+        assert_eq!(b.recv_batch(&mut buf).unwrap(), 0, "a frame without room was sent");
+    }
+}
+
 /// Runs every check, each on a fresh pair from `pair`.
 pub fn run_conformance<B: CanBus>(mut pair: impl FnMut(&str) -> (B, B)) {
     type Check<B> = fn(&mut B, &mut B);
-    let checks: [(&str, Check<B>); 4] = [
+    let checks: [(&str, Check<B>); 5] = [
         ("order", delivers_in_order_to_others_only::<B>),
         ("both", both_directions::<B>),
         ("timeout", empty_receive_and_timeout::<B>),
         ("codecs", codecs_end_to_end::<B>),
+        ("batches", batches_in_order::<B>),
     ];
     for (name, check) in checks {
         let (mut a, mut b) = pair(name);
