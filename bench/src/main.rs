@@ -88,10 +88,12 @@ pub(crate) struct Cli {
     /// The tunnel's `--discover-ms` (both sides).
     #[arg(long, default_value_t = 200, value_parser = clap::value_parser!(u64).range(10..=10_000))]
     tunnel_discover_ms: u64,
-    /// A `balanced` executable of another build (e.g. the commit before a change), measured
-    /// alone in every round right after this build's daemon alone, on the same simulator: a
-    /// before/after comparison in one interleaved run. Adds its rows and the ratios to them.
-    #[arg(long, value_name = "EXECUTABLE")]
+    /// The `balanced` and `balanced-sim` executables of another build (e.g. the commit before a
+    /// change), in this directory, measured alone in every round right after this build's
+    /// daemon alone: a before/after comparison in one interleaved run. Adds its rows and the
+    /// ratios to them. Both programs come from it: builds of different versions may not share
+    /// a bus.
+    #[arg(long, value_name = "DIR")]
     baseline: Option<PathBuf>,
     /// Run the daemon and the simulator on this SocketCAN interface (e.g. `vcan0`) instead of a
     /// shared-memory bus of their own.
@@ -248,8 +250,13 @@ fn measure(ctx: &Harness) -> Result<()> {
             cli.rounds,
             cli.seconds
         );
-        alone.add(daemon_run(ctx, &format!("alone{round}"), Attach::Alone, None)?);
-        if let Some(exe) = &cli.baseline {
+        alone.add(daemon_run(
+            ctx,
+            &format!("alone{round}"),
+            Attach::Alone,
+            None,
+        )?);
+        if let Some(dir) = &cli.baseline {
             eprintln!(
                 "round {}/{}: baseline daemon alone {} s",
                 round + 1,
@@ -260,7 +267,7 @@ fn measure(ctx: &Harness) -> Result<()> {
                 ctx,
                 &format!("baseline{round}"),
                 Attach::Alone,
-                Some(exe),
+                Some(dir),
             )?);
         }
         eprintln!(
@@ -434,7 +441,11 @@ fn measure(ctx: &Harness) -> Result<()> {
     }
     if cli.baseline.is_some() {
         let (c, s2a) = (rows[2].summary, rows[3].summary);
-        ratios.push(("compute: daemon / baseline".into(), c, baseline.compute.summary()));
+        ratios.push((
+            "compute: daemon / baseline".into(),
+            c,
+            baseline.compute.summary(),
+        ));
         ratios.push((
             "sensor-to-actuation: daemon / baseline".into(),
             s2a,

@@ -168,13 +168,25 @@ fn replacing<'a>(
     }
 }
 
-/// One measurement of `daemon` (this build's `balanced` when `None`).
+/// One measurement, of this build's `balanced` and `balanced-sim` or of those in `other`.
 pub(crate) fn daemon_run(
     ctx: &Harness,
     label: &str,
     attach: Attach,
-    daemon: Option<&Path>,
+    other: Option<&Path>,
 ) -> Result<DaemonRun> {
+    let program = |name: &str| -> Result<PathBuf> {
+        match other {
+            Some(dir) => {
+                let exe = dir.join(name);
+                if !exe.is_file() {
+                    bail!("--baseline: no {}", exe.display());
+                }
+                Ok(exe)
+            }
+            None => binary(ctx, name),
+        }
+    };
     let cli = &ctx.cli;
     let prefix = format!("lat{}-{label}", std::process::id());
     let dir = ctx.scratch.join(label);
@@ -243,7 +255,7 @@ pub(crate) fn daemon_run(
     };
     let mut sim = Proc::spawn_on(
         "balanced-sim",
-        &binary(ctx, "balanced-sim")?,
+        &program("balanced-sim")?,
         &[
             "run",
             "--bus",
@@ -257,13 +269,9 @@ pub(crate) fn daemon_run(
         sim_cpus.as_deref(),
     )?;
     std::thread::sleep(Duration::from_millis(300));
-    let daemon_exe = match daemon {
-        Some(exe) => exe.to_path_buf(),
-        None => binary(ctx, "balanced")?,
-    };
     let mut daemon = Proc::spawn(
         "balanced",
-        &daemon_exe,
+        &program("balanced")?,
         &["run", "--config", &path(&daemon_cfg), "--bus", &bus],
         dir.join("daemon.log"),
     )?;

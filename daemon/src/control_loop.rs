@@ -8,8 +8,8 @@
 
 use control::{Controller, Measurement, Pose, Reference};
 use drivers::{
-    frame_sample, AxisState, BusState, CanBus, CanFrame, ControlMode, ImuMounting, InputMode, Message,
-    NodeMap, SendError, Wheel, WheelDrive,
+    frame_sample, AxisState, BusState, CanBus, CanFrame, ControlMode, ImuMounting, InputMode,
+    Message, NodeMap, SendError, Wheel, WheelDrive,
 };
 use ipc_types::{
     Cause, EventSample, FrameDirection, HealthSample, Mode, ObserverSample, StateSample, Text,

@@ -9,12 +9,16 @@
 # "test result: ok" line, or zero tests run. A skip never looks green.
 #
 # Usage: deploy/vcan/run-tests.sh [--bench]
-#   --bench   also run the vcan latency benchmark (information only, no pass/fail)
+#   --bench   also run the vcan latency benchmark and the loop's latency harness over vcan0
+#             (information only, no pass/fail)
 # Environment:
 #   CARGO_TARGET_DIR       build directory (default: <repo>/target)
 #   BALANCED_VCAN_FORCE_VM=1  use the VM even if the host has vcan
 #   BALANCED_VCAN_KVM=1    let the VM use KVM (default off: KVM hangs on some shared hosts)
 #   BALANCED_VCAN_NO_INSTALL=1  never apt-get/pip install missing VM tooling
+#   BALANCED_LATENCY_ARGS  balanced-latency's options with --bench (default "--seconds 10
+#                          --monitors 0"), e.g. "--seconds 20 --rounds 2 --monitors 0
+#                          --baseline DIR-OF-AN-OLDER-BUILD"
 set -euo pipefail
 
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)"
@@ -55,10 +59,22 @@ ONE_BIN="$(executable_of one_controller <<<"$ARTIFACTS")"
 PAD_BIN="$(executable_of teleop_gamepad <<<"$ARTIFACTS")"
 [[ -x "$PAD_BIN" ]] || die "could not find the gamepad teleop test executable"
 BENCH_BIN=""
+LATENCY_BIN=""
 if (( WITH_BENCH )); then
     BENCH_BIN="$(cargo bench -p drivers --bench vcan_latency --no-run --message-format=json \
         | executable_of vcan_latency)"
     [[ -x "$BENCH_BIN" ]] || die "could not find the vcan latency benchmark executable"
+    # The loop's harness needs cyclictest (from the host's file system, which the VM sees).
+    if ! command -v cyclictest >/dev/null; then
+        say "installing rt-tests (cyclictest)"
+        export DEBIAN_FRONTEND=noninteractive
+        apt-get install -y -qq rt-tests >/dev/null 2>&1 || {
+            apt-get update -qq >/dev/null
+            apt-get install -y -qq rt-tests >/dev/null
+        }
+    fi
+    cargo build --release --locked -q -p daemon -p plant-sim -p monitor -p bench
+    LATENCY_BIN="$CARGO_TARGET_DIR/release/balanced-latency"
 fi
 
 RES="$CARGO_TARGET_DIR/vcan-results"
@@ -88,6 +104,8 @@ echo \$? > "\$RES/one.status"
 echo \$? > "\$RES/pad.status"
 if [ -n "$BENCH_BIN" ]; then
     "$BENCH_BIN" > "\$RES/bench.log" 2>&1 || echo "benchmark failed: \$?" >> "\$RES/bench.log"
+    "$LATENCY_BIN" --can vcan0 ${BALANCED_LATENCY_ARGS:---seconds 10 --monitors 0} \
+        > "\$RES/latency.log" 2>&1 || echo "latency harness failed: \$?" >> "\$RES/latency.log"
 fi
 exit 0
 GUEST
@@ -133,6 +151,7 @@ fi
 [[ -f "$RES/test.log" ]] || die "the tests did not run (no test log)"
 tail -n 25 "$RES/test.log"
 [[ -f "$RES/bench.log" ]] && { say "vcan latency (information only):"; cat "$RES/bench.log"; }
+[[ -f "$RES/latency.log" ]] && { say "the loop over vcan0 (information only):"; grep -v '^  ' "$RES/latency.log"; }
 [[ -f "$RES/status" ]] || die "the tests did not finish (no status file)"
 STATUS="$(cat "$RES/status")"
 [[ "$STATUS" == 0 ]] || die "vcan tests failed (exit status $STATUS)"

@@ -2,11 +2,13 @@
 //!
 //! Every endpoint on a bus has one publisher and one subscriber on the service
 //! `balanced/bus/<NAME>`; it sees every frame of the others and, like a CAN controller, never
-//! its own (each sample carries the sender's id, which the receiver filters). A slow endpoint
+//! its own (each sample carries the sender's id, which the receiver filters). A sample carries
+//! the frames of one write call, up to [`SLOTS`] ([`ShmCanFrames`]): a control period's writes
+//! are one iceoryx2 delivery, and its drain one receive per writer. A slow endpoint
 //! loses the oldest frames of its bounded queue ("safe overflow"), never blocks the senders; the
 //! loss shows in [`BusStats::drops`] through per-sender sequence numbers.
 //!
-//! CAN error frames travel on the bus too ([`ShmBus::send_error_frame`], a sample with the error
+//! CAN error frames travel on the bus too ([`ShmBus::send_error_frame`], a slot with the error
 //! flag: `id` holds the error class bits and `data` the eight error bytes, as SocketCAN encodes
 //! them). A receiving endpoint counts them in [`BusStats::error_frames`], never hands them to the
 //! caller, and derives [`CanBus::state`] from them as a SocketCAN controller does: bus-off on
@@ -30,17 +32,15 @@ use ipc_types::IpcError;
 use thiserror::Error;
 
 use crate::bus::{BusState, BusStats, CanBus, RecvError, SendError};
-use crate::frame::{CanFrame, CanId};
+use crate::frame::CanFrame;
+
+mod wire;
+
+use wire::{SeqTracker, FLAG_ERROR};
+pub use wire::{ShmCanFrames, ShmFrameSlot, SLOTS};
 
 /// Prefix of every shm bus service name.
 pub const SERVICE_PREFIX: &str = "balanced/bus/";
-
-const FLAG_EXTENDED: u8 = 1 << 0;
-const FLAG_RTR: u8 = 1 << 1;
-/// Reserved for CAN FD frames; classic endpoints reject such samples.
-const FLAG_FD: u8 = 1 << 2;
-/// A CAN error frame: `id` is the error class, `data[..8]` the error bytes.
-const FLAG_ERROR: u8 = 1 << 3;
 
 /// Error class bits of an error frame (`linux/can/error.h`).
 /// Controller problem; the status is in `data[1]`.
@@ -85,27 +85,6 @@ fn apply_error_frame(stats: &mut BusStats, state: &mut BusState, class: u32, dat
             *state = BusState::ErrorActive;
         }
     }
-}
-
-/// The sample on the wire. `type_name` is explicit so that separately built processes agree.
-#[repr(C)]
-#[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[type_name("balanced::drivers::ShmCanFrame.v1")]
-pub struct ShmCanFrame {
-    /// Unique id of the sending endpoint.
-    pub sender: u64,
-    /// Per-sender sequence number, starting at 0.
-    pub seq: u64,
-    /// Raw identifier (11 or 29 bits).
-    pub id: u32,
-    /// `FLAG_*` bits.
-    pub flags: u8,
-    /// Data length (DLC for RTR frames).
-    pub len: u8,
-    /// Explicit padding, always zero.
-    pub reserved: [u8; 2],
-    /// Payload; 64 bytes so that CAN FD fits without a layout change.
-    pub data: [u8; 64],
 }
 
 /// Sizes of the iceoryx2 service. When the service exists already these are minimums.
@@ -174,45 +153,6 @@ pub enum ShmOpenError {
     },
 }
 
-/// Small fixed table of the last sequence number seen per sender, for drop counting.
-struct SeqTracker {
-    slots: [(u64, u64); 32],
-    used: usize,
-    next_evict: usize,
-}
-
-impl SeqTracker {
-    const fn new() -> Self {
-        SeqTracker {
-            slots: [(0, 0); 32],
-            used: 0,
-            next_evict: 0,
-        }
-    }
-
-    /// Records `seq` from `sender`; returns how many frames of that sender were skipped.
-    fn observe(&mut self, sender: u64, seq: u64) -> u64 {
-        for slot in &mut self.slots[..self.used] {
-            if slot.0 == sender {
-                let lost = seq.saturating_sub(slot.1);
-                slot.1 = seq.wrapping_add(1);
-                return lost;
-            }
-        }
-        // First frame from this sender since we joined: nothing to compare against.
-        let idx = if self.used < self.slots.len() {
-            self.used += 1;
-            self.used - 1
-        } else {
-            let i = self.next_evict;
-            self.next_evict = (self.next_evict + 1) % self.slots.len();
-            i
-        };
-        self.slots[idx] = (sender, seq.wrapping_add(1));
-        0
-    }
-}
-
 static ENDPOINT_COUNTER: AtomicU32 = AtomicU32::new(0);
 
 fn new_sender_id() -> u64 {
@@ -225,8 +165,8 @@ type Svc = ipc_threadsafe::Service;
 /// One endpoint on a shared-memory CAN bus.
 pub struct ShmBus {
     // Ports before the node: they must be dropped first.
-    publisher: Publisher<Svc, ShmCanFrame, ()>,
-    subscriber: Subscriber<Svc, ShmCanFrame, ()>,
+    publisher: Publisher<Svc, ShmCanFrames, ()>,
+    subscriber: Subscriber<Svc, ShmCanFrames, ()>,
     _node: Node<Svc>,
     sender: u64,
     seq: u64,
@@ -235,6 +175,10 @@ pub struct ShmBus {
     state: BusState,
     dead_nodes_cleaned: u64,
     service: String,
+    /// The frames of the last sample received that the caller has not taken yet.
+    pending: [CanFrame; SLOTS],
+    pending_len: usize,
+    pending_next: usize,
 }
 
 impl core::fmt::Debug for ShmBus {
@@ -308,7 +252,7 @@ impl ShmBus {
         let port_slots = cfg.max_nodes.max(1);
         let factory = node
             .service_builder(&service_name)
-            .publish_subscribe::<ShmCanFrame>()
+            .publish_subscribe::<ShmCanFrames>()
             .max_nodes(port_slots)
             .max_publishers(port_slots)
             .max_subscribers(port_slots)
@@ -343,6 +287,9 @@ impl ShmBus {
             state: BusState::ErrorActive,
             dead_nodes_cleaned: cleaned.cleanups,
             service,
+            pending: [CanFrame::EMPTY; SLOTS],
+            pending_len: 0,
+            pending_next: 0,
         })
     }
 
@@ -360,113 +307,139 @@ impl ShmBus {
     /// to the other endpoints, as a controller on the bus would report it to its host. Every
     /// receiver counts it and updates its [`CanBus::state`]; none hands it to its caller.
     pub fn send_error_frame(&mut self, class: u32, data: [u8; 8]) -> Result<(), SendError> {
-        let mut payload = [0u8; 64];
-        payload[..8].copy_from_slice(&data);
-        let s = ShmCanFrame {
-            sender: self.sender,
-            seq: self.seq,
-            id: class & CAN_ERR_MASK,
-            flags: FLAG_ERROR,
-            len: 8,
-            reserved: [0; 2],
-            data: payload,
-        };
-        self.publish(s)
+        self.publish(&[ShmFrameSlot::error(class & CAN_ERR_MASK, data)])
     }
 
-    fn publish(&mut self, s: ShmCanFrame) -> Result<(), SendError> {
+    /// Sends `slots` (1..=[`SLOTS`]) as one sample, numbered from the endpoint's next
+    /// sequence number.
+    fn publish(&mut self, slots: &[ShmFrameSlot]) -> Result<(), SendError> {
+        let mut s = ShmCanFrames {
+            sender: self.sender,
+            seq: self.seq,
+            count: slots.len() as u32,
+            reserved: 0,
+            frames: [ShmFrameSlot::EMPTY; SLOTS],
+        };
+        s.frames[..slots.len()].copy_from_slice(slots);
+        let n = slots.len() as u64;
         match self.publisher.send_copy(s) {
             Ok(_) => {
-                self.seq += 1;
-                self.stats.frames_out += 1;
+                self.seq += n;
+                self.stats.frames_out += n;
                 Ok(())
             }
             Err(_) => {
-                self.stats.errors += 1;
+                self.stats.errors += n;
                 Err(SendError::Shm("iceoryx2 publisher failed to deliver"))
             }
         }
     }
 
-    fn to_frame(s: &ShmCanFrame) -> Result<CanFrame, RecvError> {
-        if s.flags & FLAG_FD != 0 {
-            return Err(RecvError::Malformed("CAN FD sample on a classic endpoint"));
-        }
-        let id = if s.flags & FLAG_EXTENDED != 0 {
-            CanId::extended(s.id)
-        } else if s.id <= 0x7FF {
-            CanId::standard(s.id as u16)
-        } else {
-            return Err(RecvError::Malformed("standard id above 0x7FF"));
-        }
-        .map_err(|_| RecvError::Malformed("identifier out of range"))?;
-        let f = if s.flags & FLAG_RTR != 0 {
-            CanFrame::new_remote(id, s.len)
-        } else {
-            let len = s.len as usize;
-            if len > 8 {
-                return Err(RecvError::Malformed("length above 8"));
-            }
-            CanFrame::new_data(id, &s.data[..len])
-        };
-        f.map_err(|_| RecvError::Malformed("bad length"))
-    }
-}
-
-impl CanBus for ShmBus {
-    fn send(&mut self, frame: &CanFrame) -> Result<(), SendError> {
-        let mut s = ShmCanFrame {
-            sender: self.sender,
-            seq: self.seq,
-            id: frame.id().raw(),
-            flags: 0,
-            len: frame.dlc(),
-            reserved: [0; 2],
-            data: [0; 64],
-        };
-        if frame.id().is_extended() {
-            s.flags |= FLAG_EXTENDED;
-        }
-        if frame.is_remote() {
-            s.flags |= FLAG_RTR;
-        }
-        let d = frame.data();
-        s.data[..d.len()].copy_from_slice(d);
-        self.publish(s)
-    }
-
-    fn try_recv(&mut self) -> Result<Option<CanFrame>, RecvError> {
+    /// Receives the next sample of another endpoint into `pending`; false when there is none.
+    /// Error frames are counted and applied; a malformed slot is counted and left out, and is
+    /// the error returned only when the sample had no frame to hand out.
+    fn fill_pending(&mut self) -> Result<bool, RecvError> {
         loop {
             let sample = match self.subscriber.receive() {
                 Ok(Some(s)) => s,
-                Ok(None) => return Ok(None),
+                Ok(None) => return Ok(false),
                 Err(_) => {
                     self.stats.errors += 1;
                     return Err(RecvError::Shm("iceoryx2 subscriber failed to receive"));
                 }
             };
-            let payload = *sample.payload();
+            let p = sample.payload();
+            if p.sender == self.sender {
+                continue;
+            }
+            let count = p.count as usize;
+            if count > SLOTS {
+                self.stats.errors += 1;
+                return Err(RecvError::Malformed("more frames than a sample holds"));
+            }
+            self.stats.drops += self.tracker.observe(p.sender, p.seq, count as u64);
+            self.pending_len = 0;
+            self.pending_next = 0;
+            let mut malformed = None;
+            for slot in &p.frames[..count] {
+                if slot.flags & FLAG_ERROR != 0 {
+                    let mut data = [0u8; 8];
+                    data.copy_from_slice(&slot.data[..8]);
+                    apply_error_frame(&mut self.stats, &mut self.state, slot.id, &data);
+                    continue;
+                }
+                match slot.to_frame() {
+                    Ok(f) => {
+                        self.pending[self.pending_len] = f;
+                        self.pending_len += 1;
+                    }
+                    Err(e) => {
+                        self.stats.errors += 1;
+                        malformed = Some(e);
+                    }
+                }
+            }
             drop(sample);
-            if payload.sender == self.sender {
-                continue;
+            if self.pending_len > 0 {
+                return Ok(true);
             }
-            self.stats.drops += self.tracker.observe(payload.sender, payload.seq);
-            if payload.flags & FLAG_ERROR != 0 {
-                let mut data = [0u8; 8];
-                data.copy_from_slice(&payload.data[..8]);
-                apply_error_frame(&mut self.stats, &mut self.state, payload.id, &data);
-                continue;
+            if let Some(e) = malformed {
+                return Err(e);
             }
-            return match Self::to_frame(&payload) {
-                Ok(f) => {
-                    self.stats.frames_in += 1;
-                    Ok(Some(f))
+        }
+    }
+}
+
+impl CanBus for ShmBus {
+    fn send(&mut self, frame: &CanFrame) -> Result<(), SendError> {
+        self.publish(&[ShmFrameSlot::of(frame)])
+    }
+
+    fn try_recv(&mut self) -> Result<Option<CanFrame>, RecvError> {
+        if self.pending_next == self.pending_len && !self.fill_pending()? {
+            return Ok(None);
+        }
+        let f = self.pending[self.pending_next];
+        self.pending_next += 1;
+        self.stats.frames_in += 1;
+        Ok(Some(f))
+    }
+
+    /// One receive per sample of another endpoint (each holds one write call's frames), and
+    /// the empty one that ends the drain.
+    fn recv_batch(&mut self, out: &mut [CanFrame]) -> Result<usize, RecvError> {
+        let mut n = 0;
+        while n < out.len() {
+            if self.pending_next == self.pending_len {
+                match self.fill_pending() {
+                    Ok(true) => {}
+                    Ok(false) => break,
+                    Err(e) if n == 0 => return Err(e),
+                    Err(_) => break,
                 }
-                Err(e) => {
-                    self.stats.errors += 1;
-                    Err(e)
-                }
-            };
+            }
+            let k = (self.pending_len - self.pending_next).min(out.len() - n);
+            out[n..n + k].copy_from_slice(&self.pending[self.pending_next..self.pending_next + k]);
+            self.pending_next += k;
+            n += k;
+        }
+        self.stats.frames_in += n as u64;
+        Ok(n)
+    }
+
+    /// One sample per [`SLOTS`] frames: the frames of a sample succeed or fail together.
+    fn send_batch(&mut self, frames: &[CanFrame], results: &mut [Result<(), SendError>]) {
+        let total = frames.len().min(results.len());
+        for (chunk, res) in frames[..total]
+            .chunks(SLOTS)
+            .zip(results[..total].chunks_mut(SLOTS))
+        {
+            let mut slots = [ShmFrameSlot::EMPTY; SLOTS];
+            for (slot, f) in slots.iter_mut().zip(chunk) {
+                *slot = ShmFrameSlot::of(f);
+            }
+            let outcome = self.publish(&slots[..chunk.len()]);
+            res.fill(outcome);
         }
     }
 
@@ -505,21 +478,7 @@ impl CanBus for ShmBus {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn seq_tracker_counts_gaps_per_sender() {
-        let mut t = SeqTracker::new();
-        assert_eq!(t.observe(7, 5), 0); // joined late: no loss counted
-        assert_eq!(t.observe(7, 6), 0);
-        assert_eq!(t.observe(9, 0), 0);
-        assert_eq!(t.observe(7, 10), 3);
-        assert_eq!(t.observe(9, 1), 0);
-        for s in 100..200 {
-            t.observe(s, 0);
-        }
-        // Evicted senders restart without a bogus loss.
-        assert_eq!(t.observe(7, 50), 0);
-    }
+    use crate::frame::CanId;
 
     #[test]
     fn error_frames_drive_the_state_and_are_not_handed_out() {

@@ -231,3 +231,62 @@ fn other_users_bus_is_refused_with_a_clear_error() {
         "unclear error: {err}"
     );
 }
+
+/// The wire as a raw iceoryx2 subscriber sees it: one `send_batch` of 20 frames is three
+/// samples of 8, 8 and 4 frames numbered 0, 8 and 16; one `send` is a sample of one.
+#[test]
+fn a_batch_is_one_sample_per_eight_frames() {
+    use drivers::shm::{ShmCanFrames, SLOTS};
+    use iceoryx2::prelude::*;
+    let bus = bus_name("wire");
+    let mut a = open(&bus, "a", ShmBusConfig::default());
+    let node = ipc_types::services::node(&format!("raw-{}", std::process::id())).unwrap();
+    let service = node
+        .service_builder(&ServiceName::new(a.service_name()).unwrap())
+        .publish_subscribe::<ShmCanFrames>()
+        .open()
+        .expect("the bus's service, with this payload type");
+    let raw = service.subscriber_builder().create().unwrap();
+    let frames: Vec<CanFrame> = (0..20u16)
+        .map(|k| CanFrame::new_data(CanId::Standard(k), &[k as u8]).unwrap())
+        .collect();
+    let mut results = vec![Ok(()); frames.len()];
+    // The subscriber needs the publisher's connection before a sample can reach it.
+    let deadline = std::time::Instant::now() + WAIT;
+    let mut samples = Vec::new();
+    while samples.is_empty() {
+        assert!(std::time::Instant::now() < deadline, "no sample arrived");
+        a.send(&frames[0]).unwrap();
+        std::thread::sleep(std::time::Duration::from_millis(5));
+        while let Some(s) = raw.receive().unwrap() {
+            samples.push(*s.payload());
+        }
+    }
+    let single = samples.last().unwrap();
+    assert_eq!(single.count, 1);
+    let next = single.seq + 1;
+    a.send_batch(&frames, &mut results);
+    assert!(results.iter().all(|r| r.is_ok()));
+    let mut batch = Vec::new();
+    while batch.len() < 3 {
+        assert!(
+            std::time::Instant::now() < deadline,
+            "{} samples",
+            batch.len()
+        );
+        while let Some(s) = raw.receive().unwrap() {
+            batch.push(*s.payload());
+        }
+    }
+    let shape: Vec<(u64, u32)> = batch.iter().map(|s| (s.seq - next, s.count)).collect();
+    assert_eq!(shape, [(0, 8), (8, 8), (16, 4)]);
+    assert_eq!(SLOTS, 8);
+    for (k, f) in frames.iter().enumerate() {
+        let slot = &batch[k / SLOTS].frames[k % SLOTS];
+        assert_eq!(
+            (slot.id, slot.len, slot.data[0]),
+            (f.id().raw(), 1, k as u8)
+        );
+    }
+    assert!(batch[2].frames[4..].iter().all(|s| s.id == 0 && s.len == 0));
+}

@@ -29,6 +29,9 @@ use rand::{Rng, SeedableRng};
 use sim::{Disturbance, MAX_PLANT_STEP_S};
 
 use crate::drives::{self, Axis, Cadence};
+
+/// Frames written per call; a period with more (answers piling up) takes several.
+const OUT_FRAMES: usize = 32;
 use crate::imu::Imu;
 use crate::power::PowerModel;
 use crate::sim_config::{DisturbanceProfile, SimConfig};
@@ -499,9 +502,19 @@ fn run_plant(
                 }
             }
         }
+        // The period's frames in one write, as the daemon writes its own (one shm sample).
+        let mut out = [CanFrame::EMPTY; OUT_FRAMES];
+        let mut results = [Ok(()); OUT_FRAMES];
+        let mut n = 0;
         while let Some(frame) = to_daemon.due(step) {
-            let _ = bus.send(&frame);
+            out[n] = frame;
+            n += 1;
+            if n == OUT_FRAMES {
+                bus.send_batch(&out, &mut results);
+                n = 0;
+            }
         }
+        bus.send_batch(&out[..n], &mut results[..n]);
         if !silent {
             frames_sent_ns = monotonic_ns();
         }

@@ -12,11 +12,7 @@ impl<B: CanBus> ControlLoop<B> {
     /// While arming or running, at most one RTR request per period: the drives' version once,
     /// then any telemetry message that has not come for one and a half telemetry periods (a
     /// drive set to send it cyclically never needs asking), each at most once per period of it.
-    pub(super) fn request_telemetry(
-        &mut self,
-        now: u64,
-        mode: Mode,
-    ) {
+    pub(super) fn request_telemetry(&mut self, now: u64, mode: Mode) {
         if !matches!(mode, Mode::Arming | Mode::Running) {
             return;
         }

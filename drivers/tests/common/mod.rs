@@ -131,7 +131,11 @@ pub fn batches_in_order<B: CanBus>(a: &mut B, b: &mut B) {
     assert_eq!(b.recv_batch(&mut buf).unwrap(), 0, "nothing is taken twice");
     assert_eq!(b.recv_batch(&mut []).unwrap(), 0);
     assert_eq!(b.stats().frames_in, frames.len() as u64);
-    assert_eq!(a.recv_batch(&mut buf).unwrap(), 0, "a sender never gets its own");
+    assert_eq!(
+        a.recv_batch(&mut buf).unwrap(),
+        0,
+        "a sender never gets its own"
+    );
 
     // Results beyond what the caller has room for are not sent.
     let mut two = [Err(drivers::SendError::WouldBlock); 2];
@@ -141,7 +145,11 @@ pub fn batches_in_order<B: CanBus>(a: &mut B, b: &mut B) {
     assert_eq!(recv(b), frames[1]);
     let quiet = Instant::now() + Duration::from_millis(50);
     while Instant::now() < quiet {
-        assert_eq!(b.recv_batch(&mut buf).unwrap(), 0, "a frame without room was sent");
+        assert_eq!(
+            b.recv_batch(&mut buf).unwrap(),
+            0,
+            "a frame without room was sent"
+        );
     }
 }
 
