@@ -59,11 +59,15 @@ ONE_BIN="$(executable_of one_controller <<<"$ARTIFACTS")"
 PAD_BIN="$(executable_of teleop_gamepad <<<"$ARTIFACTS")"
 [[ -x "$PAD_BIN" ]] || die "could not find the gamepad teleop test executable"
 BENCH_BIN=""
+IO_BIN=""
 LATENCY_BIN=""
 if (( WITH_BENCH )); then
     BENCH_BIN="$(cargo bench -p drivers --bench vcan_latency --no-run --message-format=json \
         | executable_of vcan_latency)"
     [[ -x "$BENCH_BIN" ]] || die "could not find the vcan latency benchmark executable"
+    IO_BIN="$(cargo bench -p drivers --bench period_io --no-run --message-format=json \
+        | executable_of period_io)"
+    [[ -x "$IO_BIN" ]] || die "could not find the period I/O benchmark executable"
     # The loop's harness needs cyclictest (from the host's file system, which the VM sees).
     if ! command -v cyclictest >/dev/null; then
         say "installing rt-tests (cyclictest)"
@@ -104,6 +108,7 @@ echo \$? > "\$RES/one.status"
 echo \$? > "\$RES/pad.status"
 if [ -n "$BENCH_BIN" ]; then
     "$BENCH_BIN" > "\$RES/bench.log" 2>&1 || echo "benchmark failed: \$?" >> "\$RES/bench.log"
+    "$IO_BIN" >> "\$RES/bench.log" 2>&1 || echo "period I/O benchmark failed: \$?" >> "\$RES/bench.log"
     "$LATENCY_BIN" --can vcan0 ${BALANCED_LATENCY_ARGS:---seconds 10 --monitors 0} \
         > "\$RES/latency.log" 2>&1 || echo "latency harness failed: \$?" >> "\$RES/latency.log"
 fi

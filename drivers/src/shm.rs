@@ -363,9 +363,7 @@ impl ShmBus {
             let mut malformed = None;
             for slot in &p.frames[..count] {
                 if slot.flags & FLAG_ERROR != 0 {
-                    let mut data = [0u8; 8];
-                    data.copy_from_slice(&slot.data[..8]);
-                    apply_error_frame(&mut self.stats, &mut self.state, slot.id, &data);
+                    apply_error_frame(&mut self.stats, &mut self.state, slot.id, &slot.data);
                     continue;
                 }
                 match slot.to_frame() {

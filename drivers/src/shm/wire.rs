@@ -32,8 +32,9 @@ pub struct ShmFrameSlot {
     pub len: u8,
     /// Explicit padding, always zero.
     pub reserved: [u8; 2],
-    /// Payload; 64 bytes so that CAN FD fits without a layout change.
-    pub data: [u8; 64],
+    /// Payload: a classic frame's 8 bytes. Only the used slots are read, so a sample is three
+    /// cache lines to write and to read; CAN FD would be a payload version of its own.
+    pub data: [u8; 8],
 }
 
 /// The sample on the wire. `type_name` is explicit so that separately built processes agree,
@@ -60,7 +61,7 @@ impl ShmFrameSlot {
         flags: 0,
         len: 0,
         reserved: [0; 2],
-        data: [0; 64],
+        data: [0; 8],
     };
 
     pub(super) fn of(frame: &CanFrame) -> Self {
@@ -107,7 +108,7 @@ impl ShmFrameSlot {
             CanFrame::new_remote(id, self.len)
         } else {
             let len = self.len as usize;
-            if len > 8 {
+            if len > self.data.len() {
                 return Err(RecvError::Malformed("length above 8"));
             }
             CanFrame::new_data(id, &self.data[..len])
@@ -180,9 +181,9 @@ mod tests {
     #[test]
     fn layout_is_pinned() {
         use core::mem::{offset_of, size_of};
-        assert_eq!(size_of::<ShmFrameSlot>(), 72);
+        assert_eq!(size_of::<ShmFrameSlot>(), 16);
         assert_eq!(offset_of!(ShmFrameSlot, data), 8);
-        assert_eq!(size_of::<ShmCanFrames>(), 24 + SLOTS * 72);
+        assert_eq!(size_of::<ShmCanFrames>(), 24 + SLOTS * 16);
         assert_eq!(offset_of!(ShmCanFrames, seq), 8);
         assert_eq!(offset_of!(ShmCanFrames, count), 16);
         assert_eq!(offset_of!(ShmCanFrames, frames), 24);
