@@ -366,7 +366,7 @@ impl ShmBus {
                     apply_error_frame(&mut self.stats, &mut self.state, slot.id, &slot.data);
                     continue;
                 }
-                match slot.to_frame() {
+                match slot.frame() {
                     Ok(f) => {
                         self.pending[self.pending_len] = f;
                         self.pending_len += 1;

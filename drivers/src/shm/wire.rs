@@ -92,7 +92,7 @@ impl ShmFrameSlot {
         s
     }
 
-    pub(super) fn to_frame(&self) -> Result<CanFrame, RecvError> {
+    pub(super) fn frame(&self) -> Result<CanFrame, RecvError> {
         if self.flags & FLAG_FD != 0 {
             return Err(RecvError::Malformed("CAN FD sample on a classic endpoint"));
         }
@@ -197,17 +197,17 @@ mod tests {
             CanFrame::new_data(CanId::Standard(0), &[]).unwrap(),
         ];
         for f in frames {
-            assert_eq!(ShmFrameSlot::of(&f).to_frame(), Ok(f));
+            assert_eq!(ShmFrameSlot::of(&f).frame(), Ok(f));
         }
         let bad = ShmFrameSlot {
             id: 0x800,
             ..ShmFrameSlot::EMPTY
         };
-        assert!(bad.to_frame().is_err(), "a standard id above 0x7FF");
+        assert!(bad.frame().is_err(), "a standard id above 0x7FF");
         let fd = ShmFrameSlot {
             flags: FLAG_FD,
             ..ShmFrameSlot::EMPTY
         };
-        assert!(fd.to_frame().is_err(), "a CAN FD slot");
+        assert!(fd.frame().is_err(), "a CAN FD slot");
     }
 }
