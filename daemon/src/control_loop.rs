@@ -8,8 +8,8 @@
 
 use control::{Controller, Measurement, Pose, Reference};
 use drivers::{
-    frame_sample, AxisState, BusState, CanBus, CanFrame, ControlMode, ImuMounting, InputMode,
-    Message, NodeMap, SendError, Wheel, WheelDrive,
+    AxisState, BusState, CanBus, CanFrame, ControlMode, ImuMounting, InputMode, Message, NodeMap,
+    Wheel, WheelDrive,
 };
 use ipc_types::{
     Cause, EventSample, FrameDirection, HealthSample, Mode, ObserverSample, StateSample, Text,
@@ -20,14 +20,15 @@ use crate::ipc::{measured_state, record_control};
 use crate::loop_stats::LoopStats;
 use crate::odometry::{Odometry, WheelReading};
 use crate::rt::{Clock, Tick};
-use crate::safety::{
-    arm_messages, Decision, DriveStatus, ForeignFrame, ForeignHeard, Observation, Safety,
-    Thresholds,
-};
+use crate::safety::{DriveStatus, ForeignFrame, ForeignHeard, Observation, Safety, Thresholds};
 
+mod bus_io;
 mod health_io;
 mod input;
 mod lease;
+
+use bus_io::Outbox;
+pub use bus_io::MAX_FRAMES_OUT;
 
 pub use input::Input;
 pub use lease::{Lease, Verdict};
@@ -35,36 +36,6 @@ pub use lease::{Lease, Verdict};
 /// At most this many frames are taken from the bus per period, so that a flood cannot stretch
 /// a cycle; the rest wait for the next period.
 pub const MAX_FRAMES_PER_CYCLE: usize = 64;
-
-/// At most this many frames are written per period. No period can write more than 20: two
-/// torques and two zero torques, two mode refreshes, for each drive an e-stop, an idle and the
-/// four arming messages, and two telemetry requests.
-pub const MAX_FRAMES_OUT: usize = 32;
-
-/// The frames of one period, written together at its end.
-struct Outbox {
-    frames: [CanFrame; MAX_FRAMES_OUT],
-    len: usize,
-}
-
-impl Outbox {
-    const fn new() -> Self {
-        Self {
-            frames: [CanFrame::EMPTY; MAX_FRAMES_OUT],
-            len: 0,
-        }
-    }
-
-    /// Queues `frame`; false when the outbox is full.
-    fn push(&mut self, frame: CanFrame) -> bool {
-        let Some(slot) = self.frames.get_mut(self.len) else {
-            return false;
-        };
-        *slot = frame;
-        self.len += 1;
-        true
-    }
-}
 
 /// Where the loop's samples go: iceoryx2 publishers in the daemon, a recorder in tests.
 pub trait Sink {
@@ -320,98 +291,6 @@ impl<B: CanBus> ControlLoop<B> {
             }
         }
         (last_sensor, foreign)
-    }
-
-    /// Hands one frame of this period to the sink, numbered.
-    fn hand_frame(
-        &mut self,
-        direction: FrameDirection,
-        frame: &drivers::CanFrame,
-        t_ns: u64,
-        sink: &mut impl Sink,
-    ) {
-        sink.frame(&frame_sample(
-            self.frame_seq,
-            t_ns,
-            self.seq,
-            direction,
-            frame,
-        ));
-        self.frame_seq += 1;
-    }
-
-    /// Queues a frame for the period's one write ([`ControlLoop::flush`]).
-    fn send(&mut self, message: Message) {
-        if !self.outbox.push(message.encode()) {
-            // More than a period ever writes: a fault of the loop, counted, never blocking.
-            self.stats.counters.bus_errors += 1;
-        }
-    }
-
-    /// Writes the period's frames in one call (one sendmmsg on SocketCAN), in the order they
-    /// were queued, and hands each frame written to the sink.
-    fn flush(&mut self, clock: &impl Clock, sink: &mut impl Sink) {
-        let n = self.outbox.len;
-        let mut results = [Ok(()); MAX_FRAMES_OUT];
-        self.bus
-            .send_batch(&self.outbox.frames[..n], &mut results[..n]);
-        for (k, result) in results[..n].iter().enumerate() {
-            match result {
-                Ok(()) => {
-                    self.stats.counters.frames_out += 1;
-                    let frame = self.outbox.frames[k];
-                    self.hand_frame(FrameDirection::Tx, &frame, clock.now(), sink);
-                }
-                // Nothing acknowledges (or the bus is saturated): counted, survived.
-                Err(SendError::NoBufferSpace) => self.stats.counters.enobufs += 1,
-                Err(_) => self.stats.counters.bus_errors += 1,
-            }
-        }
-        self.outbox.len = 0;
-    }
-
-    fn send_torques(&mut self, right_nm: f64, left_nm: f64) {
-        for (wheel, tau) in [(Wheel::Right, right_nm), (Wheel::Left, left_nm)] {
-            let i = wheel_index(wheel);
-            let torque_nm = self.setup.wheels[i].wheel_nm_to_motor_nm(tau as f32);
-            self.telemetry[i].torque_command_nm = torque_nm;
-            self.send(Message::SetInputTorque {
-                node: self.setup.nodes.node(wheel),
-                torque_nm,
-            });
-        }
-    }
-
-    fn send_drive_commands(&mut self, d: &Decision) {
-        for wheel in [Wheel::Right, Wheel::Left] {
-            let node = self.setup.nodes.node(wheel);
-            if d.drives.estop {
-                self.send(Message::Estop { node });
-            }
-            if d.drives.idle {
-                self.send(Message::SetAxisState {
-                    node,
-                    state: AxisState::Idle,
-                });
-            }
-            if d.drives.arm {
-                for m in arm_messages(node) {
-                    self.send(m);
-                }
-            }
-        }
-    }
-
-    /// Takes the back-end's counters into the loop's: frames lost before the loop could read
-    /// them (receive queue overflow) are only known there. Returns the bus errors since the
-    /// previous period.
-    fn bus_errors_since_last(&mut self) -> u32 {
-        let bus = self.bus.stats();
-        self.stats.counters.drops = bus.drops;
-        let total = bus.errors + self.stats.counters.bus_errors;
-        let new = total.saturating_sub(self.errors_seen);
-        self.errors_seen = total;
-        new.min(u32::MAX as u64) as u32
     }
 
     /// One period. `tick` is the timer's wake-up; `clock` times the work.

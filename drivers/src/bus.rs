@@ -107,9 +107,10 @@ pub trait CanBus {
         }
         Ok(n)
     }
-    /// Queues `frames` for transmission in their order without blocking, each tried once, and
-    /// writes each one's outcome to the same index of `results` (frames beyond `results` are
-    /// not sent): a period's writes in one call (one `sendmmsg` on SocketCAN).
+    /// Queues `frames` for transmission in their order without blocking, and writes each
+    /// one's outcome to the same index of `results` (frames beyond `results` are not sent): a
+    /// period's writes in one call (one `sendmmsg` on SocketCAN). A failed frame does not stop
+    /// the ones after it.
     fn send_batch(&mut self, frames: &[CanFrame], results: &mut [Result<(), SendError>]) {
         for (frame, result) in frames.iter().zip(results.iter_mut()) {
             *result = self.send(frame);

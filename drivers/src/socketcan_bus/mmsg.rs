@@ -115,9 +115,12 @@ impl SocketCanBus {
         Ok(n)
     }
 
-    /// [`crate::CanBus::send_batch`]: `sendmmsg` from the first frame not yet tried; a call
-    /// that fails fails its first frame only, which is recorded and skipped, so that each
-    /// frame is tried exactly once, as separate writes would.
+    /// [`crate::CanBus::send_batch`]: `sendmmsg` from the first frame not yet sent. A call
+    /// that fails (-1) fails its first frame only, which is recorded and skipped, so that an
+    /// ENOBUFS is counted per frame as separate writes would count it. A call that stops
+    /// early without an error (the kernel drops the error of a message after the first) is
+    /// followed by one from the frame it stopped at, which reports that frame's error: such
+    /// a frame is tried twice, the only case where a frame is.
     pub(super) fn send_mmsg(&mut self, frames: &[CanFrame], results: &mut [Result<(), SendError>]) {
         let total = frames.len().min(results.len());
         let mut i = 0;
