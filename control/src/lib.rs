@@ -23,6 +23,7 @@ pub mod paper;
 pub mod params;
 pub mod reference;
 pub mod smc;
+pub mod timing;
 pub mod validation;
 
 pub use config::{ControlConfig, Gains, Limits, ObserverKind, Surface, Switching};
@@ -34,4 +35,5 @@ pub use model::{Drivetrain, Model, PlantState, Torques};
 pub use paper::paper_defaults;
 pub use params::RobotParams;
 pub use reference::{Profile, Reference, TableError, VelocityTable};
+pub use timing::{period_timing, PeriodTiming, StepKind};
 pub use validation::Invalid;
