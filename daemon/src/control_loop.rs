@@ -129,6 +129,8 @@ pub struct ControlLoop<B: CanBus> {
     version_asked: bool,
     health_published_ns: Option<u64>,
     health_seq: u64,
+    /// The previous period's wake-up: the start of this period's step.
+    prev_woke_ns: Option<u64>,
     /// The period's received frames, as one batch.
     rx: [CanFrame; MAX_FRAMES_PER_CYCLE],
     outbox: Outbox,
@@ -183,6 +185,7 @@ impl<B: CanBus> ControlLoop<B> {
             version_asked: false,
             health_published_ns: None,
             health_seq: 0,
+            prev_woke_ns: None,
             rx: [CanFrame::EMPTY; MAX_FRAMES_PER_CYCLE],
             outbox: Outbox::new(),
             setup,
@@ -304,6 +307,15 @@ impl<B: CanBus> ControlLoop<B> {
         let start = clock.now();
         let now = tick.woke_ns;
         self.stats.record_tick(tick);
+        // The step this period really had, judged as the controller will integrate it.
+        let timing = control::period_timing(
+            self.prev_woke_ns,
+            now,
+            self.setup.period_ns,
+            self.controller.period(),
+        );
+        self.prev_woke_ns = Some(now);
+        self.stats.record_timing(&timing);
         let (last_sensor, foreign) = self.drain(now, clock, sink);
         let (input_kind, input_v, input_omega) = Input::recorded(input);
 

@@ -9,6 +9,7 @@ use std::marker::PhantomData;
 use std::sync::atomic::{fence, AtomicU64, Ordering};
 use std::sync::Arc;
 
+use control::timing::{PeriodTiming, StepKind};
 use ipc_types::HISTOGRAM_BUCKETS;
 
 use crate::rt::Tick;
@@ -103,10 +104,17 @@ pub struct Counters {
     pub enobufs: u64,
     pub decode_errors: u64,
     pub stale_sensor_events: u64,
+    /// Periods that came more than 1.5 nominal periods after the previous one
+    /// ([`control::timing`]: a late wake-up or skipped deadlines).
+    pub late_periods: u64,
+    /// Periods more than [`control::timing::MAX_STEP_PERIODS`] after the previous one.
+    pub clamped_steps: u64,
+    /// Periods stamped no later than the previous one.
+    pub repeated_stamps: u64,
 }
 
 impl Counters {
-    pub const WORDS: usize = 7;
+    pub const WORDS: usize = 10;
 
     fn write_words(&self, w: &mut Words<'_>) {
         for v in [
@@ -117,6 +125,9 @@ impl Counters {
             self.enobufs,
             self.decode_errors,
             self.stale_sensor_events,
+            self.late_periods,
+            self.clamped_steps,
+            self.repeated_stamps,
         ] {
             w.put(v);
         }
@@ -131,6 +142,9 @@ impl Counters {
             enobufs: r.take(),
             decode_errors: r.take(),
             stale_sensor_events: r.take(),
+            late_periods: r.take(),
+            clamped_steps: r.take(),
+            repeated_stamps: r.take(),
         }
     }
 }
@@ -168,6 +182,20 @@ impl LoopStats {
         self.cycles += 1;
         self.overruns += tick.missed;
         self.wake_latency.record(tick.latency_ns);
+    }
+
+    /// Count how a period's step was judged (the step from the previous period's stamp).
+    pub fn record_timing(&mut self, timing: &PeriodTiming) {
+        let c = &mut self.counters;
+        match timing.kind {
+            StepKind::First | StepKind::Regular => {}
+            StepKind::Late => c.late_periods += 1,
+            StepKind::Clamped => {
+                c.late_periods += 1;
+                c.clamped_steps += 1;
+            }
+            StepKind::Repeated => c.repeated_stamps += 1,
+        }
     }
 
     pub fn record_compute(&mut self, ns: u64) {
@@ -423,6 +451,28 @@ mod tests {
         assert_eq!(stats.period_ns, 2_000_000);
     }
 
+    #[test]
+    fn period_timing_is_counted_by_kind() {
+        use control::timing::period_timing;
+        let mut stats = LoopStats::new(1_000_000);
+        let h = 1e-3;
+        let mut prev = None;
+        // On time, jittered, a missed period, a 100 ms stall, a repeated stamp, a clock going
+        // back, then 50 late periods in a row.
+        let mut stamps = vec![0, 1_000_000, 2_050_000, 4_050_000, 104_050_000, 104_050_000];
+        stamps.push(104_000_000);
+        stamps.extend((1..=50).map(|k| 104_000_000 + k * 1_600_000));
+        for now in stamps {
+            stats.record_timing(&period_timing(prev, now, 1_000_000, h));
+            prev = Some(now);
+        }
+        let c = stats.counters;
+        assert_eq!(
+            (c.late_periods, c.clamped_steps, c.repeated_stamps),
+            (1 + 1 + 50, 1, 2)
+        );
+    }
+
     fn distinct_stats(k: u64) -> LoopStats {
         let w: [u64; LoopStats::WORDS] =
             std::array::from_fn(|i| k.wrapping_mul(0x9E37_79B9).wrapping_add(i as u64 * 7 + 1));
@@ -471,6 +521,9 @@ mod tests {
         c.enobufs = k % 13;
         c.decode_errors = k % 17;
         c.stale_sensor_events = !k;
+        c.late_periods = k % 19;
+        c.clamped_steps = k % 23;
+        c.repeated_stamps = k % 29;
         s
     }
 

@@ -76,6 +76,9 @@ impl StatsPublisher {
         tracing::info!(
             cycles = stats.cycles,
             overruns = stats.overruns,
+            late_periods = stats.counters.late_periods,
+            clamped_steps = stats.counters.clamped_steps,
+            repeated_stamps = stats.counters.repeated_stamps,
             frames_in = stats.counters.frames_in,
             frames_out = stats.counters.frames_out,
             decode_errors = stats.counters.decode_errors,
