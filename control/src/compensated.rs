@@ -126,13 +126,27 @@ impl ThetaStarFilter {
     /// θ_r, θ̇_r and θ̈_r for this period, given θ* and its rates [θ*, θ̇*, θ̈*]; the filter's input
     /// is held within ±`bound`. Then advances over h (semi-implicit Euler).
     pub fn step(&mut self, theta_star: [f64; 3], bound: f64, h: f64) -> [f64; 3] {
+        let out = self.output(theta_star, bound);
+        self.advance(out[2], h);
+        out
+    }
+
+    /// θ_r, θ̇_r and θ̈_r now, given θ* and its rates; the state does not move until
+    /// [`ThetaStarFilter::advance`] is handed θ̈_r and the time the period really lasted.
+    pub fn output(&self, theta_star: [f64; 3], bound: f64) -> [f64; 3] {
         let w = self.omega;
         let [target, rate, acceleration] = theta_star;
         let input = (target + 2.0 * rate / w + acceleration / (w * w)).clamp(-bound, bound);
         let [r, r_dot] = self.state;
         let r_ddot = w * w * (input - r) - 2.0 * w * r_dot;
-        let next_rate = r_dot + h * r_ddot;
-        self.state = [r + h * next_rate, next_rate];
         [r, r_dot, r_ddot]
+    }
+
+    /// Advances over `dt` with the acceleration θ̈_r that [`ThetaStarFilter::output`] gave at
+    /// the start of that time (semi-implicit Euler; nothing moves over a step of 0).
+    pub fn advance(&mut self, r_ddot: f64, dt: f64) {
+        let [r, r_dot] = self.state;
+        let next_rate = r_dot + dt * r_ddot;
+        self.state = [r + dt * next_rate, next_rate];
     }
 }

@@ -79,6 +79,19 @@ impl ControlOutput {
     }
 }
 
+/// What a step leaves for the time after it: the observer's and the θ* filter's integration
+/// over the period that follows, done once the next step knows how long that period really was.
+#[derive(Debug, Clone, Copy)]
+struct Pending {
+    /// F + G·u with the torques the wheels apply until the next step.
+    f_plus_gu: [f64; 3],
+    /// x̄2 and the estimate at the step's start.
+    x2: [f64; 3],
+    estimate: Estimate,
+    /// θ̈_r of the θ* filter at the step (0 with the paper's surface, whose filter is unused).
+    theta_r_ddot: f64,
+}
+
 /// The controller with its memory (observer state, previous v_c).
 #[derive(Debug, Clone)]
 pub struct Controller {
@@ -86,8 +99,12 @@ pub struct Controller {
     gains: Gains,
     limits: Limits,
     h: f64,
-    /// Smoothing factor of the v̇_c low-pass (1 = unfiltered).
+    /// Smoothing factor of the v̇_c low-pass at the nominal step (1 = unfiltered).
     vc_dot_alpha: f64,
+    /// Its time constant, s, for steps of another length (None = unfiltered).
+    vc_dot_tau: Option<f64>,
+    /// The integration the previous step left for the period after it.
+    pending: Option<Pending>,
     observer: DisturbanceObserver,
     /// θ* as the compensated surface slides to it.
     theta_star_filter: ThetaStarFilter,
@@ -101,19 +118,18 @@ pub struct Controller {
 
 impl Controller {
     pub fn new(model: Model, gains: Gains, limits: Limits, period_s: f64) -> Self {
-        let vc_dot_alpha = match gains.vc_dot_cutoff_hz {
-            Some(fc) => {
-                let tau = 1.0 / (2.0 * std::f64::consts::PI * fc);
-                period_s / (tau + period_s)
-            }
-            None => 1.0,
-        };
+        let vc_dot_tau = gains
+            .vc_dot_cutoff_hz
+            .map(|fc| 1.0 / (2.0 * std::f64::consts::PI * fc));
+        let vc_dot_alpha = low_pass_alpha(vc_dot_tau, period_s);
         Self {
             model,
             gains,
             limits,
             h: period_s,
             vc_dot_alpha,
+            vc_dot_tau,
+            pending: None,
             observer: DisturbanceObserver::new(
                 gains.observer_kind(),
                 gains.l1,
@@ -167,20 +183,45 @@ impl Controller {
     pub fn reset(&mut self) {
         self.vc_prev = None;
         self.vc_dot = 0.0;
+        self.pending = None;
     }
 
-    /// One control period. The observer is advanced with the limited torques, which are what
-    /// the wheels apply until the next step.
+    /// One control period of the nominal length h (lock-step simulation): [`Controller::step_timed`]
+    /// with dt = h.
     pub fn step(&mut self, m: &Measurement, r: &RefSample) -> ControlOutput {
+        self.step_timed(m, r, self.h)
+    }
+
+    /// One control period, `dt` seconds after the previous step (`control::period_timing`: the
+    /// measured time, bounded; 0 when no time passed). First the observer and the θ* filter are
+    /// integrated over those `dt` seconds with the torques the wheels applied during them, so a
+    /// late or missed period is integrated as the time it was, not taken for disturbance; then
+    /// the torques for the coming period are computed. With dt = h on every step this computes
+    /// what integrating over h at the end of each step did, bit for bit.
+    pub fn step_timed(&mut self, m: &Measurement, r: &RefSample, dt: f64) -> ControlOutput {
+        let dt = if dt.is_finite() { dt.max(0.0) } else { self.h };
+        if let Some(p) = self.pending.take() {
+            if self.observer_enabled {
+                self.observer.advance(p.f_plus_gu, p.x2, &p.estimate, dt);
+            }
+            self.theta_star_filter.advance(p.theta_r_ddot, dt);
+        }
         let g = &self.gains;
         let error = pose_error(m.pose, r.pose);
         let command = velocity_law(error, r, g);
 
         let x2 = m.x2();
         let vc_dot = match self.vc_prev {
+            // No time passed: no new difference to take, the previous rate holds.
+            Some(_) if dt == 0.0 => self.vc_dot,
             Some(prev) => {
-                let raw = (command.v_c - prev) / self.h;
-                self.vc_dot += self.vc_dot_alpha * (raw - self.vc_dot);
+                let raw = (command.v_c - prev) / dt;
+                let alpha = if dt == self.h {
+                    self.vc_dot_alpha
+                } else {
+                    low_pass_alpha(self.vc_dot_tau, dt)
+                };
+                self.vc_dot += alpha * (raw - self.vc_dot);
                 self.vc_dot
             }
             None => {
@@ -199,19 +240,18 @@ impl Controller {
             Estimate::default()
         };
 
-        let (sigma, c_th, theta_star, theta_star_dot) = match g.surface {
+        let (sigma, c_th, [theta_star, theta_star_dot, theta_r_ddot]) = match g.surface {
             Surface::Paper => {
                 let sigma = sigma(m.v, command.v_c, m.theta, m.theta_dot, g.lambda2, g.lambda3);
                 let chi = chi(&dyn_, vc_dot, m.theta_dot, g.lambda2, g.lambda3);
                 let sw = switch(g.switching, sigma, g.boundary_layer);
                 let c_th = c_theta(&dyn_, sigma, sw, chi, estimate.d_hat, g);
-                (sigma, c_th, 0.0, 0.0)
+                (sigma, c_th, [0.0; 3])
             }
             Surface::Compensated => compensated_torque(
                 &self.model,
                 g,
-                &mut self.theta_star_filter,
-                self.h,
+                &self.theta_star_filter,
                 m,
                 (command.v_c, vc_dot),
                 &dyn_,
@@ -234,10 +274,12 @@ impl Controller {
         let limit = self.limits.torque_per_wheel_nm;
         let wheels = WheelTorques::split_within(c_th, c_de, self.torque_scale.map(|k| k * limit));
         let applied = wheels.applied();
-        if self.observer_enabled {
-            self.observer
-                .advance(dyn_.accelerations(applied, [0.0; 3]), x2, &estimate, self.h);
-        }
+        self.pending = Some(Pending {
+            f_plus_gu: dyn_.accelerations(applied, [0.0; 3]),
+            x2,
+            estimate,
+            theta_r_ddot,
+        });
 
         ControlOutput {
             error,
@@ -258,20 +300,29 @@ impl Controller {
     }
 }
 
-/// σ, Cθ, θ_r and θ̇_r of the compensated surface (docs/compensated-surface.md (E5)–(E13)).
-/// Kept out of line so that the paper's path through `step` compiles as it did without it.
+/// The smoothing factor of a first-order low-pass of time constant `tau` sampled every `dt`
+/// (1, no smoothing, without a time constant).
+fn low_pass_alpha(tau: Option<f64>, dt: f64) -> f64 {
+    match tau {
+        Some(tau) => dt / (tau + dt),
+        None => 1.0,
+    }
+}
+
+/// σ, Cθ and [θ_r, θ̇_r, θ̈_r] of the compensated surface (docs/compensated-surface.md
+/// (E5)–(E13)); the filter advances later, over the time the period really lasts. Kept out of
+/// line so that the paper's path through `step` compiles as it did without it.
 #[inline(never)]
 #[allow(clippy::too_many_arguments)]
 fn compensated_torque(
     model: &Model,
     g: &Gains,
-    filter: &mut ThetaStarFilter,
-    h: f64,
+    filter: &ThetaStarFilter,
     m: &Measurement,
     (v_c, vc_dot): (f64, f64),
     dyn_: &Dynamics,
     estimate: &Estimate,
-) -> (f64, f64, f64, f64) {
+) -> (f64, f64, [f64; 3]) {
     // θ* from D̂ alone (a = 0, not v̇_c): the observer's error does not depend on the control, so
     // θ* is exogenous to the loop, and a jump of the reference does not move it (docs §4).
     let [d1, d2, _] = estimate.d_hat;
@@ -280,14 +331,13 @@ fn compensated_torque(
     // filter's lag (docs §5).
     let [d1_dot, d2_dot, _] = estimate.d_dot_hat;
     let [d1_ddot, d2_ddot, _] = estimate.d_ddot_hat;
-    let [theta_r, theta_r_dot, theta_r_ddot] = filter.step(
+    let [theta_r, theta_r_dot, theta_r_ddot] = filter.output(
         [
             eq.theta_star,
             eq.rate(d1_dot, d2_dot, 0.0),
             eq.rate(d1_ddot, d2_ddot, 0.0),
         ],
         g.theta_star_max_rad,
-        h,
     );
     let (speed_term, w) =
         shaped_speed_error(m.v, v_c, g.catch_up_lean_max_rad, g.lambda2, g.lambda3);
@@ -311,5 +361,5 @@ fn compensated_torque(
     );
     let sw = switch(g.switching, sigma, g.boundary_layer);
     let c_th = c_theta_compensated(dyn_, w, sigma, sw, chi, estimate.d_hat, g);
-    (sigma, c_th, theta_r, theta_r_dot)
+    (sigma, c_th, [theta_r, theta_r_dot, theta_r_ddot])
 }

@@ -7,8 +7,15 @@ use crate::kinematics::RefSample;
 /// A tracking controller: one control period from a measurement and the reference sample, giving
 /// the wheel torques to apply until the next period.
 pub trait TrackingLaw {
-    /// One control period.
+    /// One control period of the nominal length.
     fn step(&mut self, m: &Measurement, r: &RefSample) -> ControlOutput;
+    /// One control period `dt` seconds after the previous one (the measured step of
+    /// `control::period_timing`). A law that integrates over the nominal step alone keeps the
+    /// default, which ignores `dt`.
+    fn step_timed(&mut self, m: &Measurement, r: &RefSample, dt: f64) -> ControlOutput {
+        let _ = dt;
+        self.step(m, r)
+    }
     /// The control period h, s.
     fn period(&self) -> f64;
     /// Forgets the past (integrators, observer, previous commands).
@@ -18,6 +25,10 @@ pub trait TrackingLaw {
 impl TrackingLaw for Controller {
     fn step(&mut self, m: &Measurement, r: &RefSample) -> ControlOutput {
         Controller::step(self, m, r)
+    }
+
+    fn step_timed(&mut self, m: &Measurement, r: &RefSample, dt: f64) -> ControlOutput {
+        Controller::step_timed(self, m, r, dt)
     }
 
     fn period(&self) -> f64 {
@@ -32,6 +43,10 @@ impl TrackingLaw for Controller {
 impl<T: TrackingLaw + ?Sized> TrackingLaw for Box<T> {
     fn step(&mut self, m: &Measurement, r: &RefSample) -> ControlOutput {
         (**self).step(m, r)
+    }
+
+    fn step_timed(&mut self, m: &Measurement, r: &RefSample, dt: f64) -> ControlOutput {
+        (**self).step_timed(m, r, dt)
     }
 
     fn period(&self) -> f64 {

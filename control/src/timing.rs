@@ -1,6 +1,6 @@
 //! The step a period really had, from the loop's own wake-up stamps: what the observers, the
 //! differentiators, the θ* filter and the reference integrate over when the computer's timing
-//! is imperfect (docs/compensated-surface.md, §8 "Missed periods"). Pure: the caller hands in
+//! is imperfect (docs/compensated-surface.md §9, "Timing faults"). Pure: the caller hands in
 //! CLOCK_MONOTONIC stamps (the daemon) or simulated ones (the offline simulator), so both
 //! decide a late, repeated or absurd period by the same rule.
 
@@ -33,8 +33,13 @@ pub enum StepKind {
 /// The step of one period.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PeriodTiming {
-    /// Seconds to integrate over: the measured elapsed time, bounded.
+    /// Seconds to integrate over: the measured elapsed time, bounded (observers, filters,
+    /// differentiators).
     pub dt: f64,
+    /// The measured elapsed time, not bounded, in the same unit: how far the world moved (the
+    /// reference, which is a function of time alone, and odometry's heading). Equal to `dt`
+    /// unless the step was clamped.
+    pub wall_dt: f64,
     /// Nanoseconds since the previous period's stamp (0 for the first, or when the clock went
     /// back).
     pub elapsed_ns: u64,
@@ -47,6 +52,7 @@ impl PeriodTiming {
     pub fn nominal(h: f64) -> Self {
         Self {
             dt: h,
+            wall_dt: h,
             elapsed_ns: 0,
             kind: StepKind::First,
         }
@@ -72,6 +78,9 @@ pub fn period_timing(prev_ns: Option<u64>, now_ns: u64, period_ns: u64, h: f64) 
         return PeriodTiming::nominal(h);
     };
     let elapsed_ns = now_ns.saturating_sub(prev);
+    // The measured time in the controller's own unit: the nominal step scaled by the measured
+    // fraction of a period, so that h and dt differ only by the timing.
+    let measured = h * (elapsed_ns as f64 / period_ns as f64);
     let (kind, dt) = if elapsed_ns == period_ns {
         (StepKind::Regular, h)
     } else if elapsed_ns == 0 {
@@ -85,12 +94,15 @@ pub fn period_timing(prev_ns: Option<u64>, now_ns: u64, period_ns: u64, h: f64) 
         } else {
             StepKind::Regular
         };
-        // The measured time in the controller's own unit: the nominal step scaled by the
-        // measured fraction of a period, so that h and dt differ only by the timing.
-        (kind, h * (elapsed_ns as f64 / period_ns as f64))
+        (kind, measured)
     };
     PeriodTiming {
         dt,
+        wall_dt: if kind == StepKind::Clamped {
+            measured
+        } else {
+            dt
+        },
         elapsed_ns,
         kind,
     }
@@ -150,6 +162,7 @@ mod tests {
         assert_eq!(t.kind, StepKind::Clamped);
         assert_eq!(t.elapsed_ns, 100_000_000);
         assert!((t.dt - MAX_STEP_PERIODS as f64 * 1e-3).abs() < 1e-15);
+        assert!((t.wall_dt - 0.1).abs() < 1e-15, "the world moved 100 ms");
         // Exactly the bound is still measured.
         let t = period_timing(Some(0), MAX_STEP_PERIODS * 1_000_000, 1_000_000, 1e-3);
         assert_eq!(t.kind, StepKind::Late);
@@ -176,6 +189,7 @@ mod tests {
         ] {
             let t = period_timing(Some(prev), now, period, 1e-3);
             assert!(t.dt.is_finite() && t.dt >= 0.0, "{t:?}");
+            assert!(t.wall_dt.is_finite() && t.wall_dt >= t.dt, "{t:?}");
             assert!(t.dt <= MAX_STEP_PERIODS as f64 * 1e-3 + 1e-15, "{t:?}");
         }
     }

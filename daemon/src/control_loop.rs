@@ -131,6 +131,9 @@ pub struct ControlLoop<B: CanBus> {
     health_seq: u64,
     /// The previous period's wake-up: the start of this period's step.
     prev_woke_ns: Option<u64>,
+    /// The previous period tracked: the reference moves on over the time since, at this
+    /// period's start (then the time it really took is known).
+    reference_moving: bool,
     /// The period's received frames, as one batch.
     rx: [CanFrame; MAX_FRAMES_PER_CYCLE],
     outbox: Outbox,
@@ -186,6 +189,7 @@ impl<B: CanBus> ControlLoop<B> {
             health_published_ns: None,
             health_seq: 0,
             prev_woke_ns: None,
+            reference_moving: false,
             rx: [CanFrame::EMPTY; MAX_FRAMES_PER_CYCLE],
             outbox: Outbox::new(),
             setup,
@@ -314,8 +318,16 @@ impl<B: CanBus> ControlLoop<B> {
             self.setup.period_ns,
             self.controller.period(),
         );
+        // The time that passed, unbounded, in the loop's own unit (period_ns · 1e-9), for
+        // odometry and the reference: on the grid it is their nominal step bit for bit, as
+        // recordings replay.
+        let wall_dt =
+            control::period_timing(self.prev_woke_ns, now, self.setup.period_ns, self.h).wall_dt;
         self.prev_woke_ns = Some(now);
         self.stats.record_timing(&timing);
+        if std::mem::take(&mut self.reference_moving) {
+            self.reference.advance(wall_dt);
+        }
         let (last_sensor, foreign) = self.drain(now, clock, sink);
         let (input_kind, input_v, input_omega) = Input::recorded(input);
 
@@ -326,7 +338,7 @@ impl<B: CanBus> ControlLoop<B> {
             s.theta,
             s.theta_dot,
             s.yaw_rate,
-            self.h,
+            wall_dt,
         );
         let m = Measurement {
             pose: kin.pose,
@@ -424,11 +436,11 @@ impl<B: CanBus> ControlLoop<B> {
             }
             self.controller.set_torque_scale(health.torque_scale);
             let r = self.reference.sample();
-            let out = self.controller.step(&m, &r);
+            let out = self.controller.step_timed(&m, &r, timing.dt);
             if out.is_finite() {
                 self.send_torques(out.wheels.right, out.wheels.left);
                 record_control(&mut sample, &mut observer, self.reference.time(), &r, &out);
-                self.reference.advance(self.h);
+                self.reference_moving = true;
             } else {
                 decision = self.safety.non_finite_output(now);
             }

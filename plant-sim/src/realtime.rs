@@ -415,6 +415,8 @@ fn run_plant(
     let mut to_daemon = Link::new(cfg.bus);
     let started = Instant::now();
     let mut next = started;
+    // The previous step's start: the plant integrates the wall time since, as the world does.
+    let mut stepped_ns: Option<u64> = None;
     let mut seq = 0u64;
     let mut step = 0u64;
     let mut armed = false;
@@ -427,6 +429,8 @@ fn run_plant(
 
     while !stop.load(Ordering::Relaxed) {
         let now_ns = started.elapsed().as_nanos() as u64;
+        let dt = world_step(stepped_ns, now_ns, h);
+        stepped_ns = Some(now_ns);
         for _ in 0..256 {
             match bus.try_recv() {
                 Ok(Some(frame)) => to_sim.push(step, frame, &mut rng),
@@ -457,7 +461,7 @@ fn run_plant(
             let produced = power.produced_torque(i, commanded[i]) as f32;
             f64::from(wheels[i].motor_nm_to_wheel_nm(produced))
         });
-        let applied = plant.step(h, tau);
+        let applied = plant.step(dt, tau);
 
         let silence = faults
             .silence
@@ -479,7 +483,7 @@ fn run_plant(
         let wheel = plant.wheels();
         let motor_turns_s =
             [0, 1].map(|i| f64::from(wheels[i].wheel_rad_s_to_motor_vel(wheel[i].1 as f32)));
-        power.step(h, commanded, motor_turns_s);
+        power.step(dt, commanded, motor_turns_s);
         drives::update_from_power(&mut axes, &power, plant.t());
         let dist = plant.disturbance();
         let imu_frames = imu.frames([p.theta, p.theta_dot], [p.delta, p.omega], &mut rng);
@@ -541,7 +545,7 @@ fn run_plant(
         next += period;
         match next.checked_duration_since(Instant::now()) {
             Some(wait) => std::thread::sleep(wait),
-            // Late: no catch-up burst; the plant steps by h per period regardless.
+            // Late: no catch-up burst; the next step integrates the longer time it covers.
             None => next = Instant::now(),
         }
     }
@@ -557,6 +561,22 @@ fn run_plant(
         "balanced-sim stopped"
     );
     Ok(())
+}
+
+/// The longest wall time one step integrates, s: a stall of the simulator itself (it is not
+/// the robot's computer) is not worth a step longer than this.
+pub const MAX_WORLD_STEP_S: f64 = 0.1;
+
+/// The time the plant integrates in a step starting at `now_ns`: the wall time since the
+/// previous step's start (`h` for the first), at most [`MAX_WORLD_STEP_S`]. The robot's world
+/// does not slow down when a computer is late, so the plant follows the clock, not its period
+/// count: a daemon whose periods are late or missed then sees the robot move as much as the
+/// time that passed.
+pub fn world_step(prev_ns: Option<u64>, now_ns: u64, h: f64) -> f64 {
+    match prev_ns {
+        Some(prev) => (now_ns.saturating_sub(prev) as f64 * 1e-9).min(MAX_WORLD_STEP_S),
+        None => h,
+    }
 }
 
 #[cfg(test)]

@@ -173,3 +173,20 @@ fn a_mismatched_drivetrain_reports_the_torque_it_puts_on_the_wheels() {
     };
     assert_eq!(ideal.step(1e-3, [1.0, 1.0]), [1.0, 1.0]);
 }
+
+/// The plant follows the wall clock: a late or missed period is integrated as the time it was,
+/// a repeated stamp as none, a stall of the simulator itself at most MAX_WORLD_STEP_S.
+#[test]
+fn the_world_steps_by_the_time_that_passed() {
+    let h = 1e-3;
+    assert_eq!(
+        world_step(None, 123_456, h),
+        h,
+        "the first step is a period"
+    );
+    assert_eq!(world_step(Some(1_000_000), 2_000_000, h), 1e-3);
+    assert!((world_step(Some(1_000_000), 3_500_000, h) - 2.5e-3).abs() < 1e-15);
+    assert_eq!(world_step(Some(5_000), 5_000, h), 0.0);
+    assert_eq!(world_step(Some(5_000), 4_000, h), 0.0, "a clock going back");
+    assert_eq!(world_step(Some(0), 10_000_000_000, h), MAX_WORLD_STEP_S);
+}

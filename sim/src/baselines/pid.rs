@@ -69,34 +69,39 @@ impl Pid {
 
     /// Integrates `e` into `integral[i]`, clamped so that `ki·integral` stays within `bound`
     /// (anti-windup).
-    fn integrate(&mut self, i: usize, e: f64, ki: f64, bound: f64) -> f64 {
+    fn integrate(&mut self, i: usize, e: f64, ki: f64, bound: f64, dt: f64) -> f64 {
         if ki == 0.0 {
             return 0.0;
         }
         let lim = bound / ki.abs();
-        self.integral[i] = (self.integral[i] + self.h * e).clamp(-lim, lim);
+        self.integral[i] = (self.integral[i] + dt * e).clamp(-lim, lim);
         ki * self.integral[i]
     }
 }
 
 impl TrackingLaw for Pid {
     fn step(&mut self, m: &Measurement, r: &RefSample) -> ControlOutput {
+        self.step_timed(m, r, self.h)
+    }
+
+    /// The integrators take the step the period had.
+    fn step_timed(&mut self, m: &Measurement, r: &RefSample, dt: f64) -> ControlOutput {
         let error = pose_error(m.pose, r.pose);
         let command = velocity_law(error, r, &self.gains);
         let p = self.pid;
 
         // Leaning forward accelerates the robot, so a positive speed error asks for θ_sp > 0.
         let e_v = command.v_c - m.v;
-        let i_v = self.integrate(0, e_v, p.ki_v, p.theta_sp_max);
+        let i_v = self.integrate(0, e_v, p.ki_v, p.theta_sp_max, dt);
         let theta_sp = (p.kp_v * e_v + i_v).clamp(-p.theta_sp_max, p.theta_sp_max);
 
         // A forward torque pitches the body back (g21 < 0): lean beyond θ_sp → forward torque.
         let e_theta = m.theta - theta_sp;
-        let i_theta = self.integrate(1, e_theta, p.ki_theta, self.limit);
+        let i_theta = self.integrate(1, e_theta, p.ki_theta, self.limit, dt);
         let c_theta = p.kp_theta * e_theta + i_theta + p.kd_theta * m.theta_dot;
 
         let e_omega = command.omega_c - m.omega;
-        let i_omega = self.integrate(2, e_omega, p.ki_omega, self.limit);
+        let i_omega = self.integrate(2, e_omega, p.ki_omega, self.limit, dt);
         let c_delta = p.kp_omega * e_omega + i_omega;
 
         super::output(error, command, c_theta, c_delta, self.limit)
