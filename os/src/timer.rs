@@ -33,7 +33,7 @@ pub struct Tick {
 /// one period or more, every deadline up to now is skipped and counted in `missed`, and the
 /// timer sleeps until the first deadline after now: a stall never causes a burst of catch-up
 /// cycles, and the grid keeps its phase.
-#[derive(Debug)]
+#[derive(Debug, Clone)]
 pub struct PeriodicTimer<C: Clock> {
     clock: C,
     period_ns: u64,

@@ -14,6 +14,7 @@ fn run() -> OfflineRun {
         duration_s: 40.0,
         disturbance: Disturbance::Paper { scale: 1.0 },
         profile: None,
+        timing: None,
     }
 }
 

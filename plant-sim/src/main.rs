@@ -10,11 +10,14 @@ use std::time::Instant;
 use clap::{Parser, Subcommand};
 use control::{gaincheck, Model, Surface};
 use drivers::BusSpec;
-use plant_sim::offline::{load_profile, write_outputs, Case, OfflineError, OfflineRun};
+use plant_sim::offline::{
+    load_profile, load_timing, write_outputs, Case, OfflineError, OfflineRun,
+};
 use plant_sim::realtime::{Faults, Scenario, Silence};
 use plant_sim::sim_config::SimConfig;
 use plant_sim::study::{write_outputs as write_study, Study};
 use sim::Disturbance;
+use sim::StepRule;
 
 #[derive(Parser)]
 #[command(name = "balanced-sim", version, about)]
@@ -101,6 +104,17 @@ enum Command {
         /// CSV velocity profile (`t,v,omega`) replacing the case's (v_r, ω_r); the case's q_r0 stays.
         #[arg(long)]
         profile: Option<PathBuf>,
+        /// The computer's timing: `quiet` (lock-step), `loaded`, `vm`, or a TOML file of
+        /// wake-up latency points (docs/compensated-surface.md §9).
+        #[arg(long, default_value = "quiet")]
+        timing: String,
+        /// Seed of a preset's latency draws.
+        #[arg(long, default_value_t = 1)]
+        timing_seed: u64,
+        /// Tell the controller the nominal step whatever the timing (how a controller that
+        /// ignores its clock fares), instead of the measured one.
+        #[arg(long)]
+        nominal_step: bool,
         /// Run even when the gain check fails (to show what the check prevents).
         #[arg(long)]
         skip_gain_check: bool,
@@ -326,6 +340,9 @@ fn main() -> ExitCode {
             disturbance,
             surface,
             profile,
+            timing,
+            timing_seed,
+            nominal_step,
             skip_gain_check,
             no_figures,
             out,
@@ -350,6 +367,13 @@ fn main() -> ExitCode {
                     cfg.limits,
                 )
                 .map_err(settings::ConfigError::from)?;
+                let rule = if nominal_step {
+                    StepRule::Nominal
+                } else {
+                    StepRule::Measured
+                };
+                let timing =
+                    load_timing(&timing, cfg.period(), timing_seed)?.map(|model| (model, rule));
                 Ok(OfflineRun {
                     case,
                     config: cfg,
@@ -359,6 +383,7 @@ fn main() -> ExitCode {
                         DisturbanceArg::None => Disturbance::None,
                     },
                     profile: profile.as_deref().map(load_profile).transpose()?,
+                    timing,
                 })
             })();
             let run = match run {

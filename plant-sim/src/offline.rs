@@ -8,7 +8,9 @@ use std::path::{Path, PathBuf};
 use control::{ControlConfig, Profile, Reference, Surface, VelocityTable};
 use serde::Serialize;
 use settings::{ConfigError, ProfileError};
-use sim::{Disturbance, Metrics, TraceRow};
+use sim::{
+    Disturbance, Metrics, OfflineSim, StepRule, TimingError, TimingModel, TimingPreset, TraceRow,
+};
 use thiserror::Error;
 
 /// The paper's two reference cases (§IV).
@@ -55,6 +57,39 @@ pub struct OfflineRun {
     pub disturbance: Disturbance,
     /// A CSV velocity profile replacing the case's constant (v_r, ω_r).
     pub profile: Option<VelocityTable>,
+    /// The computer's timing (None: lock-step) and the step the controller is told.
+    pub timing: Option<(TimingModel, StepRule)>,
+}
+
+/// A timing file for `--timing FILE`: the wake-up latency's distribution as
+/// [cumulative probability, µs] points (the latency harness's percentiles), and the seed.
+#[derive(Debug, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct TimingFile {
+    latency_us: Vec<(f64, f64)>,
+    #[serde(default)]
+    seed: u64,
+}
+
+/// `--timing`'s argument: a preset's name (`quiet`, `loaded`, `vm`), or a timing file. `None`
+/// is lock-step (`quiet`).
+pub fn load_timing(
+    arg: &str,
+    period_s: f64,
+    seed: u64,
+) -> Result<Option<TimingModel>, OfflineError> {
+    if let Some(preset) = TimingPreset::from_name(arg) {
+        return Ok(preset.model(period_s, seed));
+    }
+    let path = Path::new(arg);
+    let text = settings::read(path)?;
+    let file: TimingFile = settings::parse_toml(path, &text)?;
+    TimingModel::new(&file.latency_us, file.seed)
+        .map(Some)
+        .map_err(|source| OfflineError::Timing {
+            path: path.to_path_buf(),
+            source,
+        })
 }
 
 /// Why an offline run could not complete.
@@ -67,6 +102,12 @@ pub enum OfflineError {
         path: PathBuf,
         #[source]
         source: ProfileError,
+    },
+    #[error("{path}: {source}")]
+    Timing {
+        path: PathBuf,
+        #[source]
+        source: TimingError,
     },
     #[error("--{name} must be a finite number > 0 (got {value})")]
     Argument { name: &'static str, value: f64 },
@@ -112,12 +153,22 @@ struct MetricsFile<'a> {
 impl OfflineRun {
     /// Simulates the run in memory.
     pub fn simulate(&self) -> Outcome {
-        let (rows, metrics) = sim::simulate(
-            &self.config,
-            self.case.reference(self.profile.as_ref()),
-            self.disturbance,
-            self.duration_s,
-        );
+        let reference = self.case.reference(self.profile.as_ref());
+        let (rows, metrics) = match self.timing {
+            None => sim::simulate(&self.config, reference, self.disturbance, self.duration_s),
+            Some((model, rule)) => {
+                let cfg = &self.config;
+                let run = OfflineSim::new(
+                    control::Model::new(cfg.robot),
+                    control::Controller::from_config(cfg),
+                    reference,
+                    self.disturbance,
+                    cfg.limits.tilt_rad,
+                )
+                .with_timing(model, rule);
+                sim::run_to_end(run, self.duration_s)
+            }
+        };
         Outcome {
             surface: self.config.gains.surface,
             rows,

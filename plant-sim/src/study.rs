@@ -13,7 +13,8 @@ use control::{
 };
 use sim::baselines::{Lqr, LqrWeights, Pid, PidGains, RiccatiError};
 use sim::{
-    run_to_end, Disturbance, Metrics, OfflineSim, SensorError, SensorNoise, Sensors, TraceRow,
+    run_to_end, Disturbance, Metrics, OfflineSim, SensorError, SensorNoise, Sensors, StepRule,
+    TimingPreset, TraceRow,
 };
 use thiserror::Error;
 
@@ -169,7 +170,13 @@ pub struct Condition {
     /// Periods of measurement latency.
     pub latency: usize,
     pub switching: Switching,
+    /// The computer's timing (`Quiet`: lock-step); each law integrates the measured step.
+    pub timing: TimingPreset,
 }
+
+/// The seed of the timed conditions' latency draws: one fixed draw, the same for every
+/// controller, so that a column compares controllers under the same faults.
+const TIMING_SEED: u64 = 1;
 
 /// The paper's §IV: its disturbance, an exact model, perfect sensors, no latency, `sign`.
 pub const NOMINAL: Condition = Condition {
@@ -180,6 +187,7 @@ pub const NOMINAL: Condition = Condition {
     noise: false,
     latency: 0,
     switching: Switching::Sign,
+    timing: TimingPreset::Quiet,
 };
 
 /// A payload on top that the controller does not know about (it believes the robot 20 % lighter
@@ -248,7 +256,22 @@ pub const CONDITIONS: &[Condition] = &[
         switching: Switching::Sat,
         ..NOMINAL
     },
+    Condition {
+        name: "loaded",
+        timing: TimingPreset::Loaded,
+        ..NOMINAL
+    },
+    Condition {
+        name: "vm",
+        timing: TimingPreset::Vm,
+        ..NOMINAL
+    },
     STRESSED,
+    Condition {
+        name: "stressed-vm",
+        timing: TimingPreset::Vm,
+        ..STRESSED
+    },
     Condition {
         name: "stressed-sat",
         switching: Switching::Sat,
@@ -423,7 +446,7 @@ impl Cell {
             }
         })?;
         let noise = c.noise.then_some(SensorNoise::TYPICAL);
-        let sim = OfflineSim::new(
+        let mut sim = OfflineSim::new(
             Model::new(cfg.robot),
             law,
             self.case.reference(None),
@@ -433,6 +456,9 @@ impl Cell {
             cfg.limits.tilt_rad,
         )
         .with_sensors(Sensors::new(noise, c.latency)?);
+        if let Some(model) = c.timing.model(cfg.period(), TIMING_SEED) {
+            sim = sim.with_timing(model, StepRule::Measured);
+        }
         let (rows, metrics) = run_to_end(sim, duration_s);
         let trace = if plotted(c) {
             rows.iter().step_by(TRACE_STRIDE).copied().collect()

@@ -9,9 +9,11 @@ pub mod disturbance;
 pub mod metrics;
 pub mod offline;
 pub mod sensors;
+pub mod timing;
 
 pub use disturbance::Disturbance;
 pub use metrics::Metrics;
-pub use offline::{run_to_end, simulate, OfflineSim, MAX_PLANT_STEP_S};
+pub use offline::{run_to_end, simulate, OfflineSim, StepRule, MAX_PLANT_STEP_S};
 pub use records::TraceRow;
 pub use sensors::{SensorError, SensorNoise, Sensors, MAX_LATENCY_PERIODS};
+pub use timing::{LoopClock, TimingError, TimingModel, TimingPreset};

@@ -1,15 +1,20 @@
-//! The offline simulator core: plant and controller stepped in lock-step, deterministic.
+//! The offline simulator core: plant and controller stepped in lock-step, deterministic, or
+//! under a seeded model of a computer's timing ([`crate::timing`]).
 //! The plant is integrated with RK4 at an internal step finer than the control period, the
 //! torques held between control updates (zero-order hold, as a drive would). Any
 //! [`TrackingLaw`] can be driven; [`Sensors`] adds measurement noise and latency between the
 //! plant and the controller.
 
 use control::kinematics::{pose_error, Pose};
-use control::{ControlConfig, Controller, Measurement, Model, PlantState, Reference, TrackingLaw};
+use control::{
+    period_timing, ControlConfig, Controller, Measurement, Model, PlantState, Reference, Torques,
+    TrackingLaw,
+};
 
 use crate::disturbance::Disturbance;
 use crate::metrics::Metrics;
 use crate::sensors::Sensors;
+use crate::timing::{LoopClock, TimingModel};
 use records::TraceRow;
 
 /// Largest plant integration step, s: a quarter of the 1 kHz period.
@@ -30,6 +35,34 @@ pub struct OfflineSim<C = Controller> {
     sensors: Sensors,
     /// What the controller was handed in the last period (the row holds the truth).
     measured: Measurement,
+    /// The computer's timing, when the run is not lock-step.
+    timed: Option<Timed>,
+}
+
+/// Which step the controller is told a period had.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StepRule {
+    /// The measured one (`control::period_timing`), as the daemon runs it.
+    Measured,
+    /// Always the nominal h, whatever the timing: how a controller that ignores its clock
+    /// fares, for comparison.
+    Nominal,
+}
+
+/// A run under a timing model: the loop's clock, the plant's own time in ns, the sensor sample.
+#[derive(Debug, Clone)]
+struct Timed {
+    clock: LoopClock,
+    rule: StepRule,
+    period_ns: u64,
+    /// The plant's time, ns.
+    t_ns: u64,
+    prev_woke_ns: Option<u64>,
+    /// The state at the newest sensor sample (the last grid point).
+    sampled: PlantState,
+    /// The torques the wheels apply now.
+    applied: Torques,
+    reference_moving: bool,
 }
 
 impl<C: TrackingLaw> OfflineSim<C> {
@@ -54,7 +87,25 @@ impl<C: TrackingLaw> OfflineSim<C> {
             fell_at: None,
             sensors: Sensors::perfect(),
             measured: Measurement::default(),
+            timed: None,
         }
+    }
+
+    /// Runs under `model`'s timing instead of lock-step: late wake-ups, missed periods, sensor
+    /// samples as old as the wake-up is late; the controller is told the step `rule` gives.
+    pub fn with_timing(mut self, model: TimingModel, rule: StepRule) -> Self {
+        let period_ns = (self.controller.period() * 1e9).round() as u64;
+        self.timed = Some(Timed {
+            clock: LoopClock::new(model, period_ns),
+            rule,
+            period_ns,
+            t_ns: 0,
+            prev_woke_ns: None,
+            sampled: self.state,
+            applied: Torques::default(),
+            reference_moving: false,
+        });
+        self
     }
 
     /// Replaces the perfect sensors.
@@ -79,36 +130,78 @@ impl<C: TrackingLaw> OfflineSim<C> {
 
     /// The true state as the controller's measurement would be with perfect sensors.
     fn measure(&self) -> Measurement {
-        let s = &self.state;
-        Measurement {
-            pose: Pose {
-                x: s.px,
-                y: s.py,
-                delta: s.delta,
-            },
-            v: s.v,
-            theta: s.theta,
-            theta_dot: s.theta_dot,
-            omega: s.omega,
-        }
+        measurement_of(&self.state)
     }
 
-    /// One control period: measure, control, then integrate the plant over the period.
-    /// Returns the row of this period, or `None` once the robot has fallen.
-    pub fn step(&mut self) -> Option<TraceRow> {
+    /// One period under the timing model: the plant runs on to the loop's next wake-up under
+    /// the torques held since the previous one, then the controller reads the newest sample.
+    fn step_timed(&mut self) -> Option<TraceRow> {
+        let timed = self.timed.as_mut()?;
+        let wake = timed.clock.next_wake();
+        self.integrate_to(wake.woke_ns);
         if self.fell_at.is_some() {
             return None;
         }
-        let truth = self.measure();
-        let m = self.sensors.sense(truth);
+        let timed = self.timed.as_mut()?;
+        let h = self.controller.period();
+        let timing = period_timing(timed.prev_woke_ns, wake.woke_ns, timed.period_ns, h);
+        timed.prev_woke_ns = Some(wake.woke_ns);
+        let (dt, wall_dt) = match timed.rule {
+            StepRule::Measured => (timing.dt, timing.wall_dt),
+            StepRule::Nominal => (h, h),
+        };
+        if std::mem::take(&mut timed.reference_moving) {
+            self.reference.advance(wall_dt);
+        }
+        let m = self.sensors.sense(measurement_of(&timed.sampled));
         self.measured = m;
         let r = self.reference.sample();
-        let out = self.controller.step(&m, &r);
-        let d = self.disturbance.at(self.t);
+        let out = self.controller.step_timed(&m, &r, dt);
+        timed.reference_moving = true;
+        timed.applied = out.applied;
+        let t = wake.woke_ns as f64 * 1e-9;
+        Some(self.row(t, &r, &out))
+    }
+
+    /// Integrates the plant to `to_ns` under the held torques, keeping the state at each grid
+    /// point passed as the newest sensor sample.
+    fn integrate_to(&mut self, to_ns: u64) {
+        let Some(timed) = self.timed.as_mut() else {
+            return;
+        };
+        let dist = self.disturbance;
+        while timed.t_ns < to_ns && self.fell_at.is_none() {
+            let next_grid = (timed.t_ns / timed.period_ns + 1) * timed.period_ns;
+            let end = next_grid.min(to_ns);
+            let (t0, span) = (timed.t_ns as f64 * 1e-9, (end - timed.t_ns) as f64 * 1e-9);
+            let n = ((span / MAX_PLANT_STEP_S).ceil() as usize).max(1);
+            let hs = span / n as f64;
+            for j in 0..n {
+                self.state =
+                    self.plant
+                        .rk4_step(&self.state, t0 + j as f64 * hs, hs, timed.applied, |t| {
+                            dist.at(t)
+                        });
+            }
+            timed.t_ns = end;
+            self.t = end as f64 * 1e-9;
+            if end.is_multiple_of(timed.period_ns) {
+                timed.sampled = self.state;
+            }
+            if !self.state.is_finite() || self.state.theta.abs() > self.tilt_limit {
+                self.fell_at = Some(self.t);
+            }
+        }
+    }
+
+    /// The row of a period at `t`: the truth now, what the controller computed.
+    fn row(&self, t: f64, r: &control::RefSample, out: &control::ControlOutput) -> TraceRow {
+        let d = self.disturbance.at(t);
         let s = self.state;
+        let truth = measurement_of(&s);
         let error = pose_error(truth.pose, r.pose);
-        let row = TraceRow {
-            t: self.t,
+        TraceRow {
+            t,
             x_world: s.px,
             y_world: s.py,
             delta: s.delta,
@@ -134,7 +227,24 @@ impl<C: TrackingLaw> OfflineSim<C> {
             d1_hat: out.estimate.d_hat[0],
             d2_hat: out.estimate.d_hat[1],
             d3_hat: out.estimate.d_hat[2],
-        };
+        }
+    }
+
+    /// One control period: measure, control, then integrate the plant over the period.
+    /// Returns the row of this period, or `None` once the robot has fallen.
+    pub fn step(&mut self) -> Option<TraceRow> {
+        if self.fell_at.is_some() {
+            return None;
+        }
+        if self.timed.is_some() {
+            return self.step_timed();
+        }
+        let truth = self.measure();
+        let m = self.sensors.sense(truth);
+        self.measured = m;
+        let r = self.reference.sample();
+        let out = self.controller.step(&m, &r);
+        let row = self.row(self.t, &r, &out);
 
         let h = self.controller.period();
         let hs = h / self.substeps as f64;
@@ -155,7 +265,15 @@ impl<C: TrackingLaw> OfflineSim<C> {
 
     /// Runs for `duration` seconds (or until the robot falls), handing each row to `sink`.
     pub fn run(&mut self, duration: f64, mut sink: impl FnMut(&TraceRow)) {
-        let n = (duration / self.controller.period()).round() as u64;
+        let h = self.controller.period();
+        if self.timed.is_some() {
+            // Periods at the times the loop woke, until the last one before `duration`.
+            while let Some(row) = self.step().filter(|row| row.t < duration - 0.5 * h) {
+                sink(&row);
+            }
+            return;
+        }
+        let n = (duration / h).round() as u64;
         for _ in 0..n {
             match self.step() {
                 Some(row) => sink(&row),
@@ -193,4 +311,19 @@ pub fn run_to_end<C: TrackingLaw>(
     sim.run(seconds, |row| rows.push(*row));
     let metrics = Metrics::from_rows(&rows, sim.fell_at());
     (rows, metrics)
+}
+
+/// The true state as a controller's measurement with perfect sensors.
+fn measurement_of(s: &PlantState) -> Measurement {
+    Measurement {
+        pose: Pose {
+            x: s.px,
+            y: s.py,
+            delta: s.delta,
+        },
+        v: s.v,
+        theta: s.theta,
+        theta_dot: s.theta_dot,
+        omega: s.omega,
+    }
 }
