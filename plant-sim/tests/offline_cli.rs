@@ -257,3 +257,81 @@ fn surface_flag_overrides_the_configuration_and_is_recorded() {
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("flat"));
 }
+
+/// `--timing`: a preset changes the run and stamps its rows at the loop's real wake-ups; a
+/// timing file is read and validated, its faults named; the nominal step is worse.
+#[test]
+fn timing_presets_and_files_are_honoured_and_checked() {
+    let run = |name: &str, extra: &[&str]| {
+        let dir = out_dir(name);
+        let mut args = vec![
+            "--case",
+            "circle",
+            "--surface",
+            "compensated",
+            "--duration",
+            "20",
+            "--no-figures",
+        ];
+        args.extend_from_slice(extra);
+        let out = offline(&args, &dir);
+        let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+        (out, stderr, dir)
+    };
+    let x_e = |dir: &Path| metrics(dir)["x_e_rms_last10"].as_f64().unwrap();
+
+    let (out, stderr, quiet) = run("timing-quiet", &["--timing", "quiet"]);
+    assert!(out.status.success(), "{stderr}");
+    let (out, stderr, vm) = run("timing-vm", &["--timing", "vm"]);
+    assert!(out.status.success(), "{stderr}");
+    let trace = std::fs::read_to_string(vm.join("trace.csv")).unwrap();
+    let times: Vec<f64> = trace
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').next().unwrap().parse().unwrap())
+        .collect();
+    let gaps = times.windows(2).filter(|w| w[1] - w[0] > 1.5e-3).count();
+    assert!(
+        gaps > times.len() / 20 && times.len() < 19_000,
+        "{} rows, {gaps} late: the vm preset misses periods",
+        times.len()
+    );
+    let (out, stderr, nominal) = run("timing-nominal", &["--timing", "vm", "--nominal-step"]);
+    assert!(out.status.success(), "{stderr}");
+    assert!(
+        x_e(&vm) < 2.0 * x_e(&quiet) && x_e(&nominal) > 2.0 * x_e(&vm),
+        "x_e quiet {}, vm {}, vm with the nominal step {}",
+        x_e(&quiet),
+        x_e(&vm),
+        x_e(&nominal)
+    );
+
+    let file = std::env::temp_dir().join(format!("balanced-timing-{}.toml", std::process::id()));
+    std::fs::write(
+        &file,
+        "latency_us = [[0.5, 10.0], [0.99, 800.0], [1.0, 3000.0]]\nseed = 3\n",
+    )
+    .unwrap();
+    let (out, stderr, _) = run("timing-file", &["--timing", file.to_str().unwrap()]);
+    assert!(out.status.success(), "{stderr}");
+    for (text, needle) in [
+        (
+            "latency_us = [[0.5, 10.0], [0.4, 20.0], [1.0, 30.0]]\n",
+            "latency point 1: probability 0.4",
+        ),
+        ("latency_us = [[0.5, 10.0], [0.9, 20.0]]\n", "probability 1"),
+        ("latency_us = [[1.0, 10.0]]\nsede = 1\n", "sede"),
+    ] {
+        std::fs::write(&file, text).unwrap();
+        let (out, stderr, _) = run("timing-bad", &["--timing", file.to_str().unwrap()]);
+        assert_eq!(out.status.code(), Some(2), "{text}: {stderr}");
+        assert!(
+            stderr.contains(needle) && stderr.contains(file.to_str().unwrap()),
+            "{text}: {stderr}"
+        );
+    }
+    let (out, stderr, _) = run("timing-none", &["--timing", "/nonexistent-timing.toml"]);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("/nonexistent-timing.toml"), "{stderr}");
+    let _ = std::fs::remove_file(&file);
+}
