@@ -214,8 +214,11 @@ impl Controller {
         let vc_dot = match self.vc_prev {
             // No time passed: no new difference to take, the previous rate holds.
             Some(_) if dt == 0.0 => self.vc_dot,
+            // The quotient spans at least a nominal period: the sensors sample once a period, so
+            // a step shorter than that (a wake-up right after a late one) can carry a whole
+            // period's change of the measurement, and v_c's with it.
             Some(prev) => {
-                let raw = (command.v_c - prev) / dt;
+                let raw = (command.v_c - prev) / dt.max(self.h);
                 let alpha = if dt == self.h {
                     self.vc_dot_alpha
                 } else {

@@ -285,7 +285,8 @@ fn run(args: Cli) -> Result<()> {
 
     let mut running_since: Option<Instant> = None;
     let mut last: Option<StateSample> = None;
-    let mut tail: Vec<(f64, f64, f64)> = Vec::new();
+    // (t_ns, x_e, y_e, δ_e) of every period balanced.
+    let mut tail: Vec<(u64, f64, f64, f64)> = Vec::new();
     let mut last_print = Instant::now() - Duration::from_secs(1);
     let armed = Instant::now();
     let mut interrupted = false;
@@ -293,7 +294,7 @@ fn run(args: Cli) -> Result<()> {
         while let Ok(Some(s)) = states.receive() {
             if s.mode == Mode::Running.code() {
                 running_since.get_or_insert_with(Instant::now);
-                tail.push((s.x_e, s.y_e, s.delta_e));
+                tail.push((s.t_ns, s.x_e, s.y_e, s.delta_e));
             }
             last = Some(*s);
         }
@@ -335,13 +336,18 @@ fn run(args: Cli) -> Result<()> {
     let logger_ok = logger.stop();
     let sim_ok = sim.stop();
 
-    let n = tail.len();
-    let last10 = &tail[n.saturating_sub(10_000)..];
+    // The last 10 s by the daemon's own stamps, whatever the number of periods it ran in them.
+    let end_ns = tail.last().map_or(0, |t| t.0);
+    let last10: Vec<_> = tail
+        .iter()
+        .filter(|t| t.0 >= end_ns.saturating_sub(10_000_000_000))
+        .collect();
     println!(
-        "tracking, last 10 s: x_e RMS {:.4} m, y_e RMS {:.4} m, δ_e RMS {:.4} rad",
-        rms(last10.iter().map(|t| t.0)),
+        "tracking, last 10 s: x_e RMS {:.4} m, y_e RMS {:.4} m, δ_e RMS {:.4} rad ({} periods)",
         rms(last10.iter().map(|t| t.1)),
-        rms(last10.iter().map(|t| t.2))
+        rms(last10.iter().map(|t| t.2)),
+        rms(last10.iter().map(|t| t.3)),
+        last10.len()
     );
     let figures = out.join("figures");
     let plotted = Command::new(&logger_exe)

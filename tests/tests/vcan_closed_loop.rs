@@ -102,12 +102,11 @@ fn run_case(case: &str, surface: Surface, reference_lines: &str, reference: Refe
     println!("{case}: {running} Running samples over vcan");
     assert!(t.running_s > 19.0, "{case}: ran {:.1} s", t.running_s);
     // The bounds come from the paper surface's offline run for either surface. They catch a
-    // loop that does not control, which drifts by metres; the compensated surface's millimetres
-    // are not what the emulated CPU can show: it misses about a tenth of the periods, and its
-    // GPI observer, integrating over the nominal period, reads each as a disturbance spike
-    // (16 December 2026: d̃2 up to 2.0, x_e RMS 0.12–0.18 m and max |θ| up to 0.19 rad, against
-    // 0.15–0.23 m for the paper's surface in the same VM; docs/e2e.md). The shm test holds it to
-    // its offline figures.
+    // loop that does not control, which drifts by metres. The emulated CPU misses a tenth or
+    // more of the periods, and how many varies with the host's load from run to run; the
+    // controller integrates the time each period had (docs/compensated-surface.md §9), but the
+    // figures a run reaches are printed and compared in docs/e2e.md, not asserted. The shm test
+    // holds the compensated surface to its offline figures.
     let offline = match surface {
         Surface::Paper => offline,
         Surface::Compensated => offline_first_20s(reference, Surface::Paper),

@@ -168,6 +168,12 @@ fn describe(c: &Condition) -> String {
         let unit = if c.latency == 1 { "period" } else { "periods" };
         parts.push(format!("measurement latency {} {unit}", c.latency));
     }
+    if c.timing != sim::TimingPreset::Quiet {
+        parts.push(format!(
+            "`{}` timing (late and missed periods, docs/compensated-surface.md §9)",
+            c.timing.name()
+        ));
+    }
     if c.switching != Switching::Sign {
         parts.push(format!("`{:?}` switching", c.switching).to_lowercase());
     }
