@@ -112,7 +112,9 @@ pub fn loop_setup(cfg: &DaemonConfig) -> LoopSetup {
     }
 }
 
-/// Waits up to `wait` for a subscriber on the frames service (a recorder); true when one came.
+/// Waits up to `wait` for a recorder: subscribers on both the frames and the state services,
+/// the two a replay from period 0 needs (a recorder attaches services one at a time, so one
+/// alone does not mean the other is taken from the start); true when they came.
 fn wait_for_recorder(
     node: &iceoryx2::node::Node<ipc_types::Svc>,
     names: &ServiceNames,
@@ -120,9 +122,12 @@ fn wait_for_recorder(
 ) -> Result<bool, IpcError> {
     use iceoryx2::service::port_factory::PortFactory;
     let frames = ipc_types::services::create_topic::<ipc_types::FrameSample>(node, names)?;
+    let state = ipc_types::services::create_topic::<ipc_types::StateSample>(node, names)?;
     let until = std::time::Instant::now() + wait;
     loop {
-        if frames.dynamic_config().number_of_subscribers() > 0 {
+        if frames.dynamic_config().number_of_subscribers() > 0
+            && state.dynamic_config().number_of_subscribers() > 0
+        {
             return Ok(true);
         }
         if std::time::Instant::now() >= until {
