@@ -35,5 +35,5 @@ pub use model::{Drivetrain, Model, PlantState, Torques};
 pub use paper::paper_defaults;
 pub use params::RobotParams;
 pub use reference::{Profile, Reference, TableError, VelocityTable};
-pub use timing::{period_timing, PeriodTiming, StepKind};
+pub use timing::{period_timing, PeriodTiming, StepKind, MAX_STEP_PERIODS, MAX_WALL_STEP_S};
 pub use validation::Invalid;

@@ -10,6 +10,12 @@
 /// integrated in one step as if nothing had happened during it.
 pub const MAX_STEP_PERIODS: u64 = 4;
 
+/// The longest time the reference and odometry's heading move by in one period, s (or
+/// [`MAX_STEP_PERIODS`] periods, when that is longer). A stall of the loop longer than this does
+/// not make the reference leap ahead of a robot that, during it, ran on the last torques: the
+/// robot is not asked to lunge after it.
+pub const MAX_WALL_STEP_S: f64 = 0.1;
+
 /// A period is late when it came more than this many nominal periods after the previous one
 /// (numerator / denominator: 3/2).
 const LATE: (u64, u64) = (3, 2);
@@ -36,9 +42,9 @@ pub struct PeriodTiming {
     /// Seconds to integrate over: the measured elapsed time, bounded (observers, filters,
     /// differentiators).
     pub dt: f64,
-    /// The measured elapsed time, not bounded, in the same unit: how far the world moved (the
-    /// reference, which is a function of time alone, and odometry's heading). Equal to `dt`
-    /// unless the step was clamped.
+    /// The measured elapsed time in the same unit, bounded only to [`MAX_WALL_STEP_S`]: how
+    /// far the world moved (the reference, which is a function of time alone, and odometry's
+    /// heading). Equal to `dt` unless the step was clamped.
     pub wall_dt: f64,
     /// Nanoseconds since the previous period's stamp (0 for the first, or when the clock went
     /// back).
@@ -99,7 +105,7 @@ pub fn period_timing(prev_ns: Option<u64>, now_ns: u64, period_ns: u64, h: f64) 
     PeriodTiming {
         dt,
         wall_dt: if kind == StepKind::Clamped {
-            measured
+            measured.min(MAX_WALL_STEP_S.max(dt))
         } else {
             dt
         },
@@ -163,6 +169,12 @@ mod tests {
         assert_eq!(t.elapsed_ns, 100_000_000);
         assert!((t.dt - MAX_STEP_PERIODS as f64 * 1e-3).abs() < 1e-15);
         assert!((t.wall_dt - 0.1).abs() < 1e-15, "the world moved 100 ms");
+        // A stall of 2 s moves the reference 100 ms, not 2 s: no leap after it.
+        let t = period_timing(Some(0), 2_000_000_000, 1_000_000, 1e-3);
+        assert_eq!((t.kind, t.wall_dt), (StepKind::Clamped, MAX_WALL_STEP_S));
+        // At 5 Hz four periods are longer than the bound, and stay the step.
+        let t = period_timing(Some(0), 5_000_000_000, 200_000_000, 0.2);
+        assert!((t.wall_dt - 0.8).abs() < 1e-12, "{t:?}");
         // Exactly the bound is still measured.
         let t = period_timing(Some(0), MAX_STEP_PERIODS * 1_000_000, 1_000_000, 1e-3);
         assert_eq!(t.kind, StepKind::Late);
